@@ -54,6 +54,47 @@ def test_tracking_follows_the_walk(tracked):
     assert report["evaluation"]["mpjpe_mean_mm"] < 90.0
 
 
+def test_the_settings_record_the_optimiser(tracked):
+    _, report = tracked
+    assert report["settings"]["optimiser"] == "cmaes"
+    assert report["settings"]["popsize"] == 40
+
+
+@pytest.mark.slow
+def test_cmaes_tracks_the_demo_walk_better_than_cma_annealing(tmp_path):
+    # the demo's setting (MakeHuman performer rendered with the full mesh, 4 cameras 320x240,
+    # 200 x 10 evaluations per frame, from the true subject and first pose): CMA-Annealing drifts from
+    # the second frame on, CMA-ES follows (tracker.py docstring: 18 against 84 mm over 12 frames)
+    from pipeline.body import proxy as px
+    from pipeline.body import shape_space as ss
+    from pipeline.body import subject as subj
+    from pipeline.demo import DEMO_CLIP, ensure_shape_space
+
+    space = ss.load(ensure_shape_space())
+    performer = tmp_path / "performer"
+    s = subj.make_subject(space, {"height": 1.78, "weight": 72.0})
+    subj.save_subject(s, performer)
+    px.save_proxy(px.make_proxy(s), performer)
+    session = make_session(
+        read_bvh(DEMO_CLIP), tmp_path / "session", body=load_body(performer),
+        render_body=load_body(performer, mesh="full"),
+        config=SynthConfig(frames=12, rig=RingRig(size=(320, 240)), seed=0),
+    )  # fmt: skip
+    errors = {}
+    for opt in ("cmaes", "cma_annealing"):
+        rep = track_session(session, session / "gt" / "subject", tmp_path / opt, TrackConfig(optimiser=opt))
+        errors[opt] = rep["evaluation"]["mpjpe_mean_mm"]
+    assert errors["cmaes"] < 35.0, errors
+    assert errors["cmaes"] < 0.6 * errors["cma_annealing"], errors
+
+
+def test_popsize_is_checked():
+    with pytest.raises(InputError, match="popsize|particles x layers"):
+        TrackConfig(particles=10, layers=2, popsize=50)
+    with pytest.raises(InputError, match="cmaes"):
+        TrackConfig(optimiser="pso")
+
+
 def test_resume_gives_the_same_result(session, tracked, tmp_path):
     out, _ = tracked
     track_session(session, session / "gt" / "subject", tmp_path, SMALL, frames="0:2")

@@ -12,14 +12,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--subject", type=Path, required=True, help="SUBJECT folder (mocap init / subject make)"
     )
     parser.add_argument("--out", type=Path, required=True, help="output folder")
-    parser.add_argument("--particles", type=int, default=200, help="particles per layer (default 200)")
+    parser.add_argument(
+        "--particles", type=int, default=200,
+        help="particles per layer (default 200); evaluations per frame = particles x layers",
+    )  # fmt: skip
     parser.add_argument("--layers", type=int, default=10, help="annealing layers per frame (default 10)")
     parser.add_argument(
         "--likelihood",
         default="silhouette",
         help="silhouette|xor|colour|ciede2000|mi|gradual|compressive, combinable with + (default silhouette)",
     )
-    parser.add_argument("--optimiser", choices=["cma_annealing", "apf"], default="cma_annealing")
+    parser.add_argument(
+        "--optimiser",
+        choices=["cmaes", "cma_annealing", "apf"],
+        default="cmaes",
+        help="CMA-ES (Alg. 8, default), CMA-Annealing (Alg. 9) or the annealed particle filter (Alg. 5)",
+    )
+    parser.add_argument(
+        "--popsize", type=int, default=40, help="CMA-ES population per generation (default 40)"
+    )
     parser.add_argument("--temporal", choices=["random_walk", "constant_velocity"], default="random_walk")
     parser.add_argument(
         "--perturbation",
@@ -46,6 +57,7 @@ def config_from_args(args: argparse.Namespace):
         layers=args.layers,
         likelihoods=args.likelihood,
         optimiser=args.optimiser,
+        popsize=args.popsize,
         temporal=args.temporal,
         noise_scale=args.noise,
         perturbation=args.perturbation,

@@ -5,10 +5,17 @@ Per frame ``t``:
 1. **Predict** with the temporal model ``p(x_t | x_{t-1})``: a random walk whose per-DOF standard
    deviations form the base perturbation covariance ``P_0`` (``constant_velocity`` additionally shifts
    the carried particles by the last frame-to-frame change).
-2. **Update** by an annealed optimiser over the image likelihood of the frame: the annealed particle
-   filter (Alg. 5) or CMA-Annealing (Alg. 9), ``particles x layers`` evaluations, joint limits
-   enforced by reflection (pipeline/optimise/base.py). The likelihood follows the annealing layer
-   (relaxation width 6.1, gradual sampling 6.4, compressive sparsity 7.3).
+2. **Update** by an optimiser over the image likelihood of the frame, ``particles x layers``
+   evaluations, joint limits enforced by reflection (pipeline/optimise/base.py): CMA-ES (Alg. 8,
+   the default: a population of ``popsize`` for ``particles x layers / popsize`` generations,
+   restarted every frame from the last estimate with the blended covariance), the annealed particle
+   filter (Alg. 5) or CMA-Annealing (Alg. 9). The likelihood follows the annealing layer (relaxation
+   width 6.1, gradual sampling 6.4, compressive sparsity 7.3); CMA-ES walks through the layers in
+   its first generations, one per generation, and spends the rest at the sharpest (splitting the
+   generations evenly over the layers did worse on the demo walk: 21 / 28 mm against 18 / 25 mm
+   for seeds 0 / 1). CMA-ES is the default because it tracks far better at the same budget:
+   on the demo walk from the true first pose, 200 x 10 evaluations per frame, 18 mm over 24 frames
+   against 84 mm over 12 frames for CMA-Annealing (which drifts from the second frame on).
 3. **Estimate** the pose as the weighted posterior mean of the final particles, rotation-aware: each
    3-DOF joint is averaged as a rotation (quaternion mean) and turned back into the joint's angles near
    the best particle; hinges and translations are averaged directly. The weighted spread of the
@@ -40,6 +47,7 @@ from pipeline.observe.likelihood import Likelihood, Scene, WeightedSum, make_lik
 from pipeline.optimise.annealing import AnnealedParticleFilter
 from pipeline.optimise.base import Bounds, SequentialOptimiser, TangentPerturbation, TrackingState
 from pipeline.optimise.cma_annealing import CMAAnnealing
+from pipeline.optimise.cmaes import CMAES
 from pipeline.progress import Progress, report
 from pipeline.track.observations import Observer
 
@@ -58,6 +66,7 @@ LIKELIHOOD_TERMS: dict[str, tuple[str, float]] = {
     "compressive": ("compressive", 1.0),
 }
 COLOUR_TERMS = {"colour", "ciede2000", "mi", "compressive"}
+OPTIMISERS = ("cmaes", "cma_annealing", "apf")
 
 # Random-walk standard deviation per DOF group at 30 fps (scaled by fps ratio and noise_scale).
 SIGMA_30FPS = {
@@ -105,7 +114,8 @@ class TrackConfig:
     particles : particles per layer.
     layers : annealing layers per frame (evaluations per frame = particles x layers).
     likelihoods : names from :data:`LIKELIHOOD_TERMS`, summed with their weights.
-    optimiser : ``"cma_annealing"`` (Alg. 9) or ``"apf"`` (Alg. 5).
+    optimiser : ``"cmaes"`` (Alg. 8), ``"cma_annealing"`` (Alg. 9) or ``"apf"`` (Alg. 5).
+    popsize : CMA-ES population per generation (``cmaes`` only; the budget stays particles x layers).
     temporal : ``"random_walk"`` or ``"constant_velocity"``.
     noise_scale : multiplies the random-walk standard deviations.
     beta : across-frame covariance blend of Alg. 9, ``P_{0,t} = beta P_{0,t-1} + (1 - beta) P_0``.
@@ -119,7 +129,8 @@ class TrackConfig:
     particles: int = 200
     layers: int = 10
     likelihoods: tuple[str, ...] = ("silhouette",)
-    optimiser: str = "cma_annealing"
+    optimiser: str = "cmaes"
+    popsize: int = 40
     temporal: str = "random_walk"
     noise_scale: float = 1.0
     beta: float = 0.5
@@ -134,8 +145,15 @@ class TrackConfig:
         if not 1 <= self.layers <= 1000:
             raise InputError(f"must be in [1, 1000], got {self.layers}", field="layers")
         object.__setattr__(self, "likelihoods", parse_likelihoods(self.likelihoods))
-        if self.optimiser not in ("cma_annealing", "apf"):
-            raise InputError(f"must be 'cma_annealing' or 'apf', not {self.optimiser!r}", field="optimiser")
+        if self.optimiser not in OPTIMISERS:
+            raise InputError(
+                f"must be one of {', '.join(OPTIMISERS)}, not {self.optimiser!r}", field="optimiser"
+            )
+        if not 2 <= self.popsize <= self.particles * self.layers:
+            raise InputError(
+                f"must be in [2, particles x layers = {self.particles * self.layers}], got {self.popsize}",
+                field="popsize",
+            )
         if self.temporal not in ("random_walk", "constant_velocity"):
             raise InputError(
                 f"must be 'random_walk' or 'constant_velocity', not {self.temporal!r}", field="temporal"
@@ -162,14 +180,20 @@ class LayeredEnergy:
     """Batched energy for the optimiser that moves the likelihood to layer ``m`` on its m-th call.
 
     The annealed optimisers evaluate one batch of particles per layer, so the call count is the layer.
+    CMA-ES evaluates one batch per generation: its first ``layers`` generations walk through the
+    schedule and the rest stay at the last (sharpest) layer.
     """
 
-    def __init__(self, likelihood: Likelihood) -> None:
+    def __init__(self, likelihood: Likelihood, layers: int | None = None) -> None:
         self.likelihood = likelihood
         self.calls = 0
+        self.layers = layers
 
     def __call__(self, poses: np.ndarray) -> np.ndarray:
-        self.likelihood.set_layer(self.calls)
+        # past the last layer the settings stay (set_layer would redo the same relaxation maps, or
+        # draw a new compressive measurement matrix every generation)
+        if self.layers is None or self.calls < self.layers:
+            self.likelihood.set_layer(self.calls)
         self.calls += 1
         return self.likelihood(poses)
 
@@ -275,7 +299,16 @@ class Tracker:
         n = self.config.particles
         if self.config.optimiser == "apf":
             return AnnealedParticleFilter(n_particles=n, alpha=0.5)
+        if self.config.optimiser == "cmaes":
+            return CMAES(popsize=self.popsize)
         return CMAAnnealing(n_particles=n)
+
+    @property
+    def popsize(self) -> int:
+        """The CMA-ES population: ``config.popsize``, smaller where the budget would give under four
+        generations."""
+        budget = self.config.particles * self.config.layers
+        return max(2, min(self.config.popsize, budget // 4))
 
     def likelihood(self, frame: int) -> Likelihood:
         """The combined likelihood of one frame."""
@@ -328,7 +361,7 @@ class Tracker:
                 continue
             t0 = time.perf_counter()
             lik = self.likelihood(f)
-            energy = LayeredEnergy(lik)
+            energy = LayeredEnergy(lik, self.config.layers)
             shift = None
             if self.config.temporal == "constant_velocity" and len(record.poses) >= 2:
                 shift = record.poses[-1] - record.poses[-2]
@@ -386,6 +419,7 @@ class Tracker:
 
 __all__ = [
     "LIKELIHOOD_TERMS",
+    "OPTIMISERS",
     "LayeredEnergy",
     "TrackConfig",
     "TrackRecord",
