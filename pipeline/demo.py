@@ -86,13 +86,17 @@ def run_demo(out: Path, *, quick: bool = False, frames: int | None = None, seed:
     subject = out / "subject"
     print("[2/4] fitting the subject's shape and first pose (mocap init)")
     init_cfg = (
-        InitConfig(particles=30, layers=5, fit_shape=not quick, seed=seed) if quick else InitConfig(seed=seed)
+        InitConfig(particles=30, layers=5, fit_shape=False, refine_evals=6000, refine_restarts=1, seed=seed)
+        if quick
+        else InitConfig(seed=seed)
     )
     summary = run_init(session, subject, body="capsule" if quick else "pca", config=init_cfg,
                        progress=ProgressBar("init", unit="stages"))  # fmt: skip
     print("[3/4] tracking (mocap track)")
     track_cfg = (
-        TrackConfig(particles=60, layers=6, long_side=200, seed=seed) if quick else TrackConfig(seed=seed)
+        TrackConfig(particles=100, layers=10, popsize=30, long_side=200, seed=seed)
+        if quick
+        else TrackConfig(seed=seed)
     )
     tracked = out / "tracked"
     report = track_session(session, subject, tracked, track_cfg, overlay=True,

@@ -16,6 +16,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
     parser.add_argument("--particles", type=int, default=60, help="particles per stage layer (default 60)")
     parser.add_argument("--layers", type=int, default=8, help="layers per stage (default 8)")
+    parser.add_argument(
+        "--refine-evals", type=int, default=10_000,
+        help="evaluations of each whole-pose CMA-ES run (default 10000; 0 = the thesis' hierarchy only)",
+    )  # fmt: skip
+    parser.add_argument("--refine-restarts", type=int, default=3, help="whole-pose CMA-ES runs (default 3)")
     parser.add_argument("--no-shape", action="store_true", help="keep the mean shape, fit the pose only")
     parser.add_argument(
         "--resolution", type=int, default=240, help="longer image side for the fit (default 240)"
@@ -31,7 +36,8 @@ def run(args: argparse.Namespace) -> int:
 
     config = InitConfig(
         particles=args.particles, layers=args.layers, long_side=args.resolution,
-        fit_shape=not args.no_shape, seed=args.seed,
+        fit_shape=not args.no_shape, refine_evals=args.refine_evals, refine_restarts=args.refine_restarts,
+        seed=args.seed,
     )  # fmt: skip
     summary = run_init(
         args.session, args.out, frame=args.frame, body=args.body, config=config,

@@ -11,9 +11,16 @@ CMA-Annealing (Alg. 9) in the hierarchy of fig. 4.18:
    tell front from back, and limbs still in the rest pose pull the torso fit off);
 3. head, upper arms and thighs, one by one;
 4. forearms and calves;
-5. the shape features (height, weight, muscle, gender, body shape for a MakeHuman body; height for a
-   capsule body) with the pose held;
-6. shape and the whole pose refined together in small ranges.
+5. (beyond the thesis) the whole pose at once by CMA-ES (Alg. 8) on the plain XOR energy, a wide step
+   and restarts: the stages above hold the other DOFs while a group moves, which leaves couplings out
+   of reach (on the demo walk the first-frame error goes from 96 mm to 22 mm);
+6. the shape features (height, weight, muscle, gender, body shape for a MakeHuman body; height for a
+   capsule body) with the pose held, on the XOR energy, then stage 5 again for the new body;
+7. shape and the whole pose refined together in small ranges.
+
+The relaxed energy guides the pose stages but is not used for the shape: its coverage term rewards
+bodies larger than the outline (a 72 kg demo performer fitted 150 kg), while the XOR is unbiased
+once the pose fits (80 kg).
 
 After every stage the model contour is drawn over each camera image (``SUBJECT/init/NN_stage.png``,
 like fig. 4.19).
@@ -37,6 +44,7 @@ from pipeline.errors import InputError
 from pipeline.observe.likelihood import FrameObservations, Scene, make_likelihood
 from pipeline.optimise.base import Bounds
 from pipeline.optimise.cma_annealing import CMAAnnealing
+from pipeline.optimise.cmaes import CMAES
 from pipeline.progress import Progress, report
 from pipeline.render.scene import project_vertices
 from pipeline.track.observations import ObservationConfig, Observer
@@ -55,6 +63,10 @@ class InitConfig:
     particles : CMA-Annealing particles per stage layer.
     layers : layers per stage.
     shape_particles, shape_layers : the same for the (costlier) shape stages.
+    refine_evals, refine_popsize, refine_sigma, refine_restarts : the whole-pose CMA-ES stage:
+        evaluations per run, population, initial step (radians; 3 cm for the root position), runs
+        from the same start (the best is kept); ``refine_evals=0`` skips the stage.
+    fit_energy : likelihood of the whole-pose and shape stages (``silhouette`` = XOR).
     long_side : image resolution (longer side) for the fit.
     fit_shape : run the shape stages.
     seed : random seed.
@@ -65,7 +77,12 @@ class InitConfig:
     shape_particles: int = 24
     shape_layers: int = 6
     long_side: int = 240
+    refine_evals: int = 10_000
+    refine_popsize: int = 60
+    refine_sigma: float = 0.35
+    refine_restarts: int = 3
     fit_shape: bool = True
+    fit_energy: str = "silhouette"
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -74,6 +91,13 @@ class InitConfig:
                 raise InputError("need at least 2 particles", field=name)
             if int(getattr(self, name)) < 1:
                 raise InputError("must be at least 1", field=name)
+        if self.refine_evals < 0 or self.refine_restarts < 1 or self.refine_popsize < 2:
+            raise InputError("refine_evals >= 0, refine_restarts >= 1, refine_popsize >= 2", field="refine")
+        if not self.refine_sigma > 0:
+            raise InputError(f"must be positive, got {self.refine_sigma}", field="refine_sigma")
+        if self.fit_energy not in ("silhouette", "relaxed"):
+            raise InputError(f"must be 'silhouette' or 'relaxed', not {self.fit_energy!r}",
+                             field="fit_energy")
 
 
 class ShapeModel:
@@ -238,10 +262,12 @@ def initialise(
     stages: list[dict] = []
     dof = {d.name: i for i, d in enumerate(sk.dofs)}
 
-    def pose_stage(start: np.ndarray, active: list[int], sigma: np.ndarray) -> tuple[np.ndarray, float]:
+    def pose_stage(start: np.ndarray, active: list[int], sigma: np.ndarray, particles: int | None = None,
+                   layers: int | None = None) -> tuple[np.ndarray, float]:
         """CMA-Annealing over the ``active`` DOFs of ``start``, the other DOFs held."""
+        n_part, n_lay = particles or config.particles, layers or config.layers
         scene = Scene(body.pose_vertices, cams, body.mesh.faces)
-        lik = make_likelihood("relaxed", obs, scene, layers=config.layers)
+        lik = make_likelihood("relaxed", obs, scene, layers=n_lay)
         act = np.array(active)
 
         def energy_of(x: np.ndarray) -> np.ndarray:
@@ -249,11 +275,11 @@ def initialise(
             full[:, act] = x
             return lik(full)
 
-        res = CMAAnnealing(n_particles=config.particles).run(
+        res = CMAAnnealing(n_particles=n_part).run(
             LayeredEnergy(_Adapter(energy_of, lik)),
             start[act],
             np.diag(sigma**2),
-            budget=config.particles * config.layers,
+            budget=n_part * n_lay,
             bounds=Bounds(bounds.lower[act], bounds.upper[act]),
             rng=rng,
         )
@@ -261,16 +287,33 @@ def initialise(
         out[act] = res.x
         # energies of different layers are not comparable (the relaxation narrows): score the
         # result at the sharpest layer, so headings and stages compare like with like
-        lik.set_layer(config.layers - 1)
+        lik.set_layer(n_lay - 1)
         return out, float(lik(out[None])[0])
+
+    def whole_pose_stage(start: np.ndarray) -> tuple[np.ndarray, float]:
+        """CMA-ES (Alg. 8) over the whole pose on the XOR energy, from ``start``, with restarts; the
+        best run wins. The stages above fit a few DOFs at a time with the others held, which leaves
+        couplings out of reach (the pelvis placed while the legs were straight, a swinging leg whose
+        thigh cannot move back while its calf is straight); one search over all DOFs with a wide
+        step (0.35 rad) and a large population finds them (demo walk, frame 0: 96 -> 22 mm)."""
+        scene = Scene(body.pose_vertices, cams, body.mesh.faces)
+        lik = make_likelihood(config.fit_energy, obs, scene)
+        sigma = np.array([0.03 if d.name.startswith("root_t") else config.refine_sigma for d in sk.dofs])
+        best = (float(lik(start[None])[0]), start)
+        for _ in range(config.refine_restarts):
+            res = CMAES(popsize=config.refine_popsize).run(
+                lik, start, np.diag(sigma**2), budget=config.refine_evals, bounds=bounds, rng=rng
+            )
+            if res.energy < best[0]:
+                best = (float(res.energy), res.x.copy())
+        return best[1], best[0]
 
     def shape_stage(name: str, pose_active: list[int], pose_sigma: float) -> None:
         nonlocal body, features, pose
-        # relaxed silhouettes sized to the stage's layers; note: their coverage term favours bodies a
-        # little larger than the outline (a 72 kg demo performer fitted 85-115 kg), while the plain XOR
-        # favoured smaller ones (-9 cm on the capsule test) when the limbs are imperfect
+        # the XOR by default (module docstring): the relaxed coverage term favours large bodies; the
+        # XOR favoured smaller ones (-9 cm on the capsule test) only while the limbs were imperfect
         scene = Scene(body.pose_vertices, cams, body.mesh.faces)
-        lik = make_likelihood("relaxed", obs, scene, layers=config.shape_layers)
+        lik = make_likelihood(config.fit_energy, obs, scene, layers=config.shape_layers)
         k = len(features)
         act = np.array(pose_active, dtype=int)
         lo = np.concatenate([shape.lower, bounds.lower[act]])
@@ -321,7 +364,8 @@ def initialise(
         for p in ("neck", "l_shoulder", "r_shoulder", "l_hip", "r_hip")
     ]
     hinges = [dof[n] for n in ("l_elbow_flexion", "r_elbow_flexion", "l_knee_flexion", "r_knee_flexion")]
-    n_stages = 2 + len(groups3) + 1 + (2 if config.fit_shape else 0)
+    refine = int(config.refine_evals > 0)
+    n_stages = 2 + len(groups3) + 1 + refine + ((2 + refine) if config.fit_shape else 0)
 
     pose, e = pose_stage(pose, root_t, np.array([0.15, 0.15, 0.08]))
     _finish("torso_translation", e)
@@ -357,8 +401,14 @@ def initialise(
     for name, p, e in _pick_heading(results, travel, sk):
         pose = p
         _finish(name, e)
+    if config.refine_evals > 0:
+        pose, e = whole_pose_stage(pose)
+        _finish("whole_pose", e)
     if config.fit_shape:
         shape_stage("shape", root_t, 0.02)
+        if config.refine_evals > 0:
+            pose, e = whole_pose_stage(pose)
+            _finish("whole_pose_2", e)
         all_pose = list(range(sk.n_dofs))
         shape_stage("shape_and_pose", all_pose, 0.04)
         body = shape.make(features)
