@@ -11,9 +11,13 @@ Configurations (thesis chapters 5-7, in the order the issue lists them):
 
 Sessions: the benchmark sessions of ``mocap bench sessions`` where they exist (``--sessions``), else
 raster sessions made here from the CMU walk (12_01) and jumps / turn (01_01). Each session is tracked
-from the true subject and first pose (``SESSION/gt/subject``), so the figures measure tracking, not
-initialisation. Seconds per frame are wall-clock on the machine of the run, with the number of
-evaluations per frame alongside.
+from ``mocap init`` on its first frame (run once per session, kept in ``WORK/init/<session>``), as a
+user would; ``--from-truth`` tracks from the true subject and first pose (``SESSION/gt/subject``)
+instead, so the figures measure tracking alone. Seconds per frame are wall-clock on the machine of
+the run, with the number of evaluations per frame alongside.
+
+The ``cmaes_*`` configurations are the same likelihoods with CMA-ES (Alg. 8) as the per-frame
+optimiser, the tracker's default since it tracks better than CMA-Annealing at the same budget.
 """
 
 from __future__ import annotations
@@ -34,12 +38,20 @@ CONFIGS: dict[str, dict] = {
     "cma_colour_mi": {"optimiser": "cma_annealing", "likelihoods": ("silhouette", "ciede2000", "mi")},
     "cma_gradual": {"optimiser": "cma_annealing", "likelihoods": ("gradual", "ciede2000")},
     "cma_compressive": {"optimiser": "cma_annealing", "likelihoods": ("silhouette", "compressive")},
+    "cmaes_silhouette": {"optimiser": "cmaes", "likelihoods": ("silhouette",)},
+    "cmaes_colour": {"optimiser": "cmaes", "likelihoods": ("silhouette", "ciede2000")},
+    "cmaes_colour_mi": {"optimiser": "cmaes", "likelihoods": ("silhouette", "ciede2000", "mi")},
+    "cmaes_gradual": {"optimiser": "cmaes", "likelihoods": ("gradual", "ciede2000")},
+    "cmaes_compressive": {"optimiser": "cmaes", "likelihoods": ("silhouette", "compressive")},
 }
+THESIS_CONFIGS = [name for name in CONFIGS if not name.startswith("cmaes_")]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sessions", type=Path, nargs="*", help="SESSION folders (default: made here)")
-    parser.add_argument("--configs", nargs="*", default=list(CONFIGS), choices=list(CONFIGS))
+    parser.add_argument("--configs", nargs="*", default=THESIS_CONFIGS + ["cmaes_silhouette"],
+                        choices=list(CONFIGS),
+                        help="configurations (default: the thesis' six and cmaes_silhouette)")  # fmt: skip
     parser.add_argument("--frames", type=int, default=60, help="frames per session (default 60)")
     parser.add_argument("--particles", type=int, default=200)
     parser.add_argument("--layers", type=int, default=10)
@@ -47,6 +59,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--size", default="640x480", help="image size of sessions made here")
     parser.add_argument("--work", type=Path, help="folder for sessions and outputs (default: a temp dir)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--from-truth", action="store_true",
+                        help="track from the true subject and first pose instead of mocap init")  # fmt: skip
 
 
 def _make_sessions(work: Path, frames: int, size: tuple[int, int], seed: int) -> list[Path]:
@@ -64,6 +78,21 @@ def _make_sessions(work: Path, frames: int, size: tuple[int, int], seed: int) ->
     return out
 
 
+def _initialise(sessions: list[Path], work: Path) -> dict[Path, Path]:
+    """``mocap init`` on frame 0 of each session (MakeHuman shape space body), cached in WORK/init."""
+    from pipeline.track.init import run_init
+
+    subjects = {}
+    for session in sessions:
+        out = work / "init" / session.name
+        if not (out / "subject.json").is_file():
+            summary = run_init(session, out)
+            print(f"init {session.name}: standing height {summary['standing_height_m']:.3f} m "
+                  f"(true {summary.get('true_height_m', float('nan')):.3f} m)")  # fmt: skip
+        subjects[session] = out
+    return subjects
+
+
 def run(args: argparse.Namespace) -> dict:
     import numpy as np
 
@@ -79,6 +108,7 @@ def run(args: argparse.Namespace) -> dict:
         work = args.work
         work.mkdir(parents=True, exist_ok=True)
     sessions = args.sessions or _make_sessions(work, args.frames, (w, h), args.seed)
+    subjects = {s: s / "gt" / "subject" for s in sessions} if args.from_truth else _initialise(sessions, work)
     records = []
     print(f"{'config':<18} {'session':<28} {'MPJPE mm':>16} {'max':>7} {'s/frame':>8} {'evals':>6}")
     for name in args.configs:
@@ -87,7 +117,7 @@ def run(args: argparse.Namespace) -> dict:
         per_session = []
         for session in sessions:
             out = work / "out" / name / session.name
-            rep = track_session(session, session / "gt" / "subject", out, cfg, frames=f"0:{args.frames}")
+            rep = track_session(session, subjects[session], out, cfg, frames=f"0:{args.frames}")
             ev = rep["evaluation"]
             per_session.append((ev, rep["totals"]))
             print(
@@ -108,6 +138,7 @@ def run(args: argparse.Namespace) -> dict:
                 "sessions": [str(s) for s in sessions],
                 "frames": args.frames,
                 "resolution": args.resolution,
+                "start": "truth" if args.from_truth else "mocap init",
             }
         )
     if tmp is not None:
