@@ -27,18 +27,46 @@ per-vertex albedo as a colour attribute feeding a Principled BSDF with a high ro
 sheen (cloth). Cameras reproduce the OpenCV intrinsics exactly through
 :func:`blender_addon.adapters.blender_camera_params` (horizontal sensor fit, principal point as lens
 shift). The view transform is "Standard", so the PNGs are display sRGB like the raster renderer's.
+
+Differential rendering is the default when the job has plates and denoising (``differential`` 0 in
+the job turns it off). Path tracing the whole room at ``samples`` for every image is where the time went
+(~0.8 CPU-s per sample per 640x480 image on this machine, ~75 % of it at the first hit, so fewer
+bounces or cheaper shaders buy little). The room is static, so each image is instead assembled from
+
+- ``P_hq``: the clean plate, rendered once per camera at ``PLATE_SAMPLE_FACTOR x samples`` with the
+  high-quality denoiser (also written as ``background/<cam>.png``);
+- ``P_lo`` and ``R_lo``: the room without and with the performer at ``PAIR_SAMPLES`` per pixel and
+  ``PAIR_PERCENT`` % of the resolution, same seed, so their noise is correlated and ``R_lo / P_lo``
+  is the performer's effect on the room (shadows, occlusion, light bounced off the body) with little
+  of the room's own noise and none of its texture (``P_lo`` once per camera, ``R_lo`` per image);
+- ``C``: a border render of the performer's bounding box (projected vertices plus ``CROP_MARGIN``
+  pixels) at ``samples`` with the light tree and the high-quality denoiser, which is where the
+  sample budget matters (silhouette edges, face, hands, cloth).
+
+``image = w C + (1 - w) P_hq up(R_lo / P_lo)`` in linear light, ``up`` bilinear to full resolution,
+``w`` 1 inside the crop and ramping to 0 over its outer ``CROP_RAMP`` pixels. This is differential
+rendering (Debevec, SIGGRAPH 1998: a rendered object's effect on a scene added to a picture of it)
+with the picture replaced by the high-sample plate and the effect taken as a ratio, so that it can
+be computed at low resolution (for diffuse surfaces the ratio is the change of irradiance, smooth
+outside the crop, while the texture comes from the plate). Every term is a Cycles render of the same
+scene. On the walk session (640x480, 6 samples) the images are closer to a 128-sample reference than
+the direct 6-sample renders and cost ~5x less CPU per image (benchmarks/sessions/README.md). The
+world is black: the room is closed, so the world light was never seen and only took light samples.
+Intermediate renders are 16-bit PNGs in ``OUT/.work``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
 
 import bpy
+import cv2
 import numpy as np
 from mathutils import Matrix
 
@@ -50,12 +78,24 @@ LIGHTS = (  # name, location (x, y, z fraction of the room height), size m, powe
     ("Fill", (-3.2, -1.0, 0.93), 3.0, 220.0, (0.9, 0.95, 1.0)),
     ("Rim", (0.5, 3.5, 0.93), 2.0, 260.0, (1.0, 1.0, 1.0)),
 )
+PAIR_SAMPLES = 2  # samples of R_lo / P_lo, the pair that carries the performer's effect on the room
+PAIR_PERCENT = 50  # their resolution, percent (the ratio is smooth outside the crop)
+RATIO_MAX = 2.0  # R_lo / P_lo is clipped to [0, RATIO_MAX] (a body pixel's ratio means nothing)
+PLATE_SAMPLE_FACTOR = 2  # the clean plates get this many times ``samples`` (once per camera)
+CROP_MARGIN = 16  # pixels around the performer's projected bounding box rendered at ``samples``
+CROP_RAMP = 8  # pixels over which the crop fades into the differential image (< CROP_MARGIN)
 
 
 def srgb_to_linear(c: np.ndarray) -> np.ndarray:
     """Display sRGB in [0, 1] to linear (the IEC 61966-2-1 curve); Blender's colours are linear."""
     c = np.clip(np.asarray(c, dtype=np.float64), 0.0, 1.0)
     return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+def linear_to_srgb(c: np.ndarray) -> np.ndarray:
+    """Linear to display sRGB in [0, 1], the inverse of :func:`srgb_to_linear` (values clipped)."""
+    c = np.clip(np.asarray(c, dtype=np.float64), 0.0, 1.0)
+    return np.where(c <= 0.0031308, c * 12.92, 1.055 * c ** (1.0 / 2.4) - 0.055)
 
 
 # ------------------------------------------------------------------ scene
@@ -232,7 +272,7 @@ def setup_render(scene: bpy.types.Scene, size, samples: int, denoise: bool, seed
     cy.use_denoising = bool(denoise)
     if denoise:
         cy.denoiser = "OPENIMAGEDENOISE"
-        cy.denoising_quality = "FAST"  # "HIGH" costs ~3x on CPU for no visible gain at this size
+        cy.denoising_quality = "FAST"  # direct renders; the differential path sets it per render
         cy.denoising_input_passes = "RGB_ALBEDO_NORMAL"
         cy.denoising_prefilter = "FAST"
     scene.render.resolution_x, scene.render.resolution_y = int(size[0]), int(size[1])
@@ -251,16 +291,29 @@ def setup_render(scene: bpy.types.Scene, size, samples: int, denoise: bool, seed
     scene.render.film_transparent = False
     world = bpy.data.worlds.new("MocapWorld")
     world.use_nodes = True
-    world.node_tree.nodes["Background"].inputs["Color"].default_value = (0.05, 0.05, 0.05, 1.0)
+    # black: the room is closed, a world light is never seen and would only take light samples
+    world.node_tree.nodes["Background"].inputs["Color"].default_value = (0.0, 0.0, 0.0, 1.0)
     scene.world = world
 
 
-def render_to(scene: bpy.types.Scene, cam_ob, path: Path) -> tuple[float, float]:
-    """Render the scene through ``cam_ob`` into ``path``; (wall, CPU) seconds, all threads' CPU time."""
+def render_to(scene: bpy.types.Scene, cam_ob, path: Path, border=None) -> tuple[float, float]:
+    """Render the scene through ``cam_ob`` into ``path``; (wall, CPU) seconds, all threads' CPU time.
+
+    ``border`` (x0, y0, x1, y1), pixels, y down, end exclusive: render only that box, cropped to it.
+    """
     scene.camera = cam_ob
     pa = cam_ob["pixel_aspect"]
-    scene.render.pixel_aspect_x, scene.render.pixel_aspect_y = float(pa[0]), float(pa[1])
-    scene.render.filepath = str(path)
+    render = scene.render
+    render.pixel_aspect_x, render.pixel_aspect_y = float(pa[0]), float(pa[1])
+    render.filepath = str(path)
+    render.use_border = border is not None
+    if border is not None:
+        w, h = render.resolution_x, render.resolution_y
+        x0, y0, x1, y1 = border
+        eps = 1e-3  # Blender takes int(fraction * size): land safely past the integer either way
+        render.use_crop_to_border = True
+        render.border_min_x, render.border_max_x = (x0 + eps) / w, (x1 + eps) / w
+        render.border_min_y, render.border_max_y = (h - y1 + eps) / h, (h - y0 + eps) / h  # y up
     t0, c0 = time.perf_counter(), time.process_time()
     bpy.ops.render.render(write_still=True)
     return time.perf_counter() - t0, time.process_time() - c0
@@ -281,9 +334,11 @@ class CoveragePass:
         s, cy = self.scene, self.scene.cycles
         render = s.render
         self.saved = (cy.samples, cy.use_denoising, cy.filter_width, cy.max_bounces, render.film_transparent)
+        self.depth = render.image_settings.color_depth
         cy.samples, cy.use_denoising, cy.filter_width, cy.max_bounces = 1, False, 0.01, 0
         s.render.film_transparent = True
         s.render.image_settings.color_mode = "RGBA"
+        s.render.image_settings.color_depth = "8"
         for ob in self.room:
             ob.hide_render = True
         return self
@@ -292,8 +347,116 @@ class CoveragePass:
         s, cy = self.scene, self.scene.cycles
         cy.samples, cy.use_denoising, cy.filter_width, cy.max_bounces, s.render.film_transparent = self.saved
         s.render.image_settings.color_mode = "RGB"
+        s.render.image_settings.color_depth = self.depth
         for ob in self.room:
             ob.hide_render = False
+
+
+# ------------------------------------------------------------------ differential rendering
+
+
+def set_pass(scene: bpy.types.Scene, samples: int, quality: str, light_tree: bool,
+             percent: int = 100) -> None:
+    """Samples, denoiser quality, light tree and resolution percentage for the next render."""
+    cy = scene.cycles
+    cy.samples = int(samples)
+    cy.use_light_tree = bool(light_tree)
+    if cy.use_denoising:
+        cy.denoising_quality = quality
+    scene.render.resolution_percentage = int(percent)
+
+
+def render_pair(scene: bpy.types.Scene, cam_ob, path: Path) -> np.ndarray:
+    """Render R_lo or P_lo (settings that must match each other exactly) and read it back, linear."""
+    set_pass(scene, PAIR_SAMPLES, "FAST", light_tree=False, percent=PAIR_PERCENT)
+    try:
+        render_to(scene, cam_ob, path)
+    finally:
+        scene.render.resolution_percentage = 100
+    return read_linear(path)
+
+
+def read_linear(path: Path) -> np.ndarray:
+    """(H, W, 3) float32 linear light of a PNG written by Blender (8 or 16 bit; cv2's BGR order)."""
+    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if img is None or img.ndim != 3:
+        raise RuntimeError(f"Cycles wrote no colour image {path}")
+    scale = 65535.0 if img.dtype == np.uint16 else 255.0
+    return srgb_to_linear(img[..., :3].astype(np.float64) / scale).astype(np.float32)
+
+
+def write_srgb8(path: Path, linear: np.ndarray) -> None:
+    """Write linear light (cv2's BGR order) as an 8-bit display-sRGB PNG."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if not cv2.imwrite(str(path), np.rint(linear_to_srgb(linear) * 255.0).astype(np.uint8)):
+        raise RuntimeError(f"could not write {path}")
+
+
+def crop_box(K: np.ndarray, R: np.ndarray, t: np.ndarray, vertices: np.ndarray, size,
+             margin: int) -> tuple[int, int, int, int] | None:
+    """Pixel box (x0, y0, x1, y1), end exclusive, around the projected vertices plus ``margin``.
+
+    The whole image when a vertex is not in front of the camera (the projection's box would not bound
+    the body), None when the box misses the image.
+    """
+    w, h = int(size[0]), int(size[1])
+    x = np.asarray(vertices, dtype=np.float64) @ np.asarray(R, dtype=np.float64).T + np.asarray(t)
+    if (x[:, 2] <= 1e-3).any():
+        return 0, 0, w, h
+    p = x @ np.asarray(K, dtype=np.float64).T
+    uv = p[:, :2] / p[:, 2:3]
+    x0, y0 = np.floor(uv.min(axis=0)).astype(int) - margin
+    x1, y1 = np.ceil(uv.max(axis=0)).astype(int) + margin + 1
+    x0, y0, x1, y1 = max(0, x0), max(0, y0), min(w, x1), min(h, y1)
+    if x0 >= x1 or y0 >= y1:
+        return None
+    return int(x0), int(y0), int(x1), int(y1)
+
+
+def crop_weight(box: tuple[int, int, int, int], size, ramp: int) -> np.ndarray:
+    """(y1 - y0, x1 - x0) weights of the crop: 1 inside, down to 0 over ``ramp`` pixels at its edges.
+
+    No ramp where the box touches the image border (there is nothing beyond to blend with).
+    """
+    w, h = int(size[0]), int(size[1])
+    x0, y0, x1, y1 = box
+
+    def ramp_1d(lo: int, hi: int, n: int) -> np.ndarray:
+        c = np.arange(lo, hi, dtype=np.float32) + 0.5
+        out = np.ones_like(c)
+        if lo > 0:
+            out = np.minimum(out, (c - lo) / ramp)
+        if hi < n:
+            out = np.minimum(out, (hi - c) / ramp)
+        return out
+
+    return ramp_1d(y0, y1, h)[:, None] * ramp_1d(x0, x1, w)[None, :]
+
+
+def render_differential(scene, cam_ob, camera: dict, vertices: np.ndarray, samples: int,
+                        plate_hq: np.ndarray, plate_lo: np.ndarray, work: Path,
+                        path: Path) -> tuple[float, float, float]:
+    """One image by differential rendering (module docstring); (wall s, CPU s, crop fraction)."""
+    t0, c0 = time.perf_counter(), time.process_time()
+    size = (scene.render.resolution_x, scene.render.resolution_y)
+    frame_lo = render_pair(scene, cam_ob, work / "frame_lo.png")
+    ratio = np.clip(frame_lo / np.maximum(plate_lo, 1e-4), 0.0, RATIO_MAX)
+    image = plate_hq * cv2.resize(ratio, size, interpolation=cv2.INTER_LINEAR)
+    box = crop_box(camera["K"], camera["R"], camera["t"], vertices, size, CROP_MARGIN)
+    frac = 0.0
+    if box is not None:
+        x0, y0, x1, y1 = box
+        whole = box == (0, 0, size[0], size[1])
+        set_pass(scene, samples, "HIGH", light_tree=True)
+        render_to(scene, cam_ob, work / "crop.png", border=None if whole else box)
+        crop = read_linear(work / "crop.png")
+        if crop.shape[:2] != (y1 - y0, x1 - x0):
+            raise RuntimeError(f"Cycles rendered a {crop.shape[1]}x{crop.shape[0]} crop for box {box}")
+        wgt = crop_weight(box, size, CROP_RAMP)[..., None]
+        image[y0:y1, x0:x1] = wgt * crop + (1.0 - wgt) * image[y0:y1, x0:x1]
+        frac = (x1 - x0) * (y1 - y0) / float(size[0] * size[1])
+    write_srgb8(path, image)
+    return time.perf_counter() - t0, time.process_time() - c0, frac
 
 
 def render_job(job: dict, out: Path) -> dict:
@@ -301,32 +464,59 @@ def render_job(job: dict, out: Path) -> dict:
     bpy.ops.wm.read_factory_settings(use_empty=True)
     scene = bpy.context.scene
     size = [int(v) for v in job["size"]]
-    setup_render(
-        scene, size, int(job["samples"]), bool(job["denoise"]), int(job["seed"]), int(job["threads"])
-    )
+    samples = int(job["samples"])
+    setup_render(scene, size, samples, bool(job["denoise"]), int(job["seed"]), int(job["threads"]))
+    plates = bool(int(job["plates"]))
+    differential = bool(int(job.get("differential", 1))) and plates and bool(job["denoise"])
     half, height = (float(v) for v in job["room"])
     room = build_room(half, height, job["floor_rgb"], job["wall_rgb"])
     lights = build_lights(height)
-    cams = build_cameras([str(n) for n in job["cam_names"]], job["K"], job["R"], job["t"], size)
+    names = [str(n) for n in job["cam_names"]]
+    cams = build_cameras(names, job["K"], job["R"], job["t"], size)
+    calib = {n: {"K": job["K"][i], "R": job["R"][i], "t": job["t"][i]} for i, n in enumerate(names)}
     verts = np.asarray(job["vertices"], dtype=np.float32)
     n_frames = len(verts)
     alpha_frames = {int(f) for f in np.asarray(job["alpha_frames"]).ravel()}
     scene.render.image_settings.color_mode = "RGB"
-    timing = {"plates_s": [], "images_s": [], "alpha_s": [], "images_cpu_s": [], "lights": len(lights)}
-    total = n_frames * len(cams) + (len(cams) if int(job["plates"]) else 0)
+    scene.render.image_settings.color_depth = "16" if differential else "8"
+    work = out / ".work"
+    timing = {"plates_s": [], "plates_cpu_s": [], "images_s": [], "alpha_s": [], "images_cpu_s": [],
+              "crop_fraction": [], "lights": len(lights), "samples": samples,
+              "mode": "differential" if differential else "direct"}
+    if differential:
+        timing.update(pair_samples=PAIR_SAMPLES, pair_percent=PAIR_PERCENT,
+                      plate_samples=PLATE_SAMPLE_FACTOR * samples)
+    total = n_frames * len(cams) + (len(cams) if plates else 0)
     done = 0
-    if int(job["plates"]):
-        for cam in cams:
-            timing["plates_s"].append(render_to(scene, cam, out / "background" / f"{cam.name}.png")[0])
-            done += 1
-            print(f"MOCAP_PROGRESS {done} {total}", flush=True)
+    plate_hq: dict[str, np.ndarray] = {}
+    plate_lo: dict[str, np.ndarray] = {}
+    for cam in cams if plates else []:
+        t0, c0 = time.perf_counter(), time.process_time()
+        if differential:
+            set_pass(scene, PLATE_SAMPLE_FACTOR * samples, "HIGH", light_tree=True)
+            render_to(scene, cam, work / "plate.png")
+            plate_hq[cam.name] = read_linear(work / "plate.png")
+            write_srgb8(out / "background" / f"{cam.name}.png", plate_hq[cam.name])
+            plate_lo[cam.name] = render_pair(scene, cam, work / "plate_lo.png")
+        else:
+            render_to(scene, cam, out / "background" / f"{cam.name}.png")
+        timing["plates_s"].append(time.perf_counter() - t0)
+        timing["plates_cpu_s"].append(time.process_time() - c0)
+        done += 1
+        print(f"MOCAP_PROGRESS {done} {total}", flush=True)
     body = build_body(np.asarray(job["faces"]), verts[0], np.asarray(job["vertex_rgb"]))
     mesh = body.data
     for f in range(n_frames):
         mesh.vertices.foreach_set("co", verts[f].ravel())
         mesh.update()
         for cam in cams:
-            wall, cpu = render_to(scene, cam, out / cam.name / f"{f:06d}.png")
+            path = out / cam.name / f"{f:06d}.png"
+            if differential:
+                wall, cpu, frac = render_differential(scene, cam, calib[cam.name], verts[f], samples,
+                                                      plate_hq[cam.name], plate_lo[cam.name], work, path)
+                timing["crop_fraction"].append(frac)
+            else:
+                wall, cpu = render_to(scene, cam, path)
             timing["images_s"].append(wall)
             timing["images_cpu_s"].append(cpu)
             done += 1
@@ -336,6 +526,7 @@ def render_job(job: dict, out: Path) -> dict:
                 for cam in cams:
                     path = out / "alpha" / cam.name / f"{f:06d}.png"
                     timing["alpha_s"].append(render_to(scene, cam, path)[0])
+    shutil.rmtree(work, ignore_errors=True)
     (out / "timing.json").write_text(json.dumps(timing), encoding="utf-8")
     return timing
 

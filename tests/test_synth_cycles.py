@@ -6,6 +6,11 @@
 - A tiny session (1 frame, 2 cameras, 160x120, few samples) has the DESIGN.md section 6 layout, its
   masks (our rasteriser) agree with Cycles' own coverage of the body (IoU >= 0.98) and with the
   picture, and every ground-truth joint projects inside the silhouette.
+- Differential rendering (the plate times a half-resolution ratio pair, plus a crop around the
+  performer; the default) estimates the same image as rendering the whole frame at the same samples:
+  the crop lands on the right pixels (a 1 px shift measured 5.7-6.9 mean abs difference on the body,
+  aligned 1.4-1.5), the performer's shadow on the floor outside the crop (carried by the pair alone)
+  is as deep, no overall bias.
 """
 
 from __future__ import annotations
@@ -141,3 +146,55 @@ def test_cycles_session_layout_masks_and_alpha(cycles_session):
         assert np.mean(diff[outer]) < 12, cam.name
         # the room is lit and textured, not flat: the plate has structure
         assert plate.std() > 10
+
+
+def test_crop_box_and_weight():
+    from blender_addon.synth_cycles import crop_box, crop_weight
+
+    K = np.array([[100.0, 0, 80], [0, 100.0, 60], [0, 0, 1]])
+    pts = np.array([[0.0, 0.0, 2.0], [0.2, 0.1, 2.0]])  # project to (80, 60) and (90, 65)
+    assert crop_box(K, np.eye(3), np.zeros(3), pts, (160, 120), 4) == (76, 56, 95, 70)
+    assert crop_box(K, np.eye(3), np.zeros(3), pts, (160, 120), 100) == (0, 0, 160, 120)
+    assert crop_box(K, np.eye(3), np.array([0, 0, -2.5]), pts, (160, 120), 4) == (0, 0, 160, 120)
+    assert crop_box(K, np.eye(3), np.array([5.0, 0, 0]), pts, (160, 120), 4) is None  # off to the right
+    w = crop_weight((10, 0, 50, 30), (160, 120), 8)
+    assert w.shape == (30, 40)
+    assert np.allclose(w[15, 8:32], 1) and np.isclose(w[15, 0], 0.5 / 8) and np.isclose(w[15, -1], 0.5 / 8)
+    assert np.isclose(w[0, 20], 1)  # the box touches the top of the image: no ramp there
+    assert np.isclose(w[-1, 20], 0.5 / 8)
+
+
+def test_differential_rendering_agrees_with_direct_rendering(tmp_path):
+    from blender_addon.synth_cycles import CROP_MARGIN, crop_box
+
+    cams = RingRig(count=2, size=(160, 120), fov=50.0).cameras()
+    parts = [_sphere(np.array([0.0, 0.0, 0.35]), 0.35, 16, 32),  # two spheres on the floor, stacked
+             _sphere(np.array([0.15, 0.1, 1.05]), 0.3, 16, 32)]
+    verts = np.concatenate([v for v, _ in parts])
+    faces = np.concatenate([parts[0][1], parts[1][1] + len(parts[0][0])])
+    job = _job_arrays(cams, faces, np.tile([0.8, 0.3, 0.2], (len(verts), 1)), verts[None],
+                      np.array([[0.6, 0.58, 0.55], [0.4, 0.4, 0.42]]), np.full((4, 3), 0.7),
+                      CyclesSettings(samples=8), seed=3, plates=True)
+    timing = run_blender(job, tmp_path / "differential")
+    assert timing["mode"] == "differential" and 0 < min(timing["crop_fraction"]) < 0.5
+    job["differential"] = np.int64(0)
+    assert run_blender(job, tmp_path / "direct")["mode"] == "direct"
+    masks = body_masks(verts, faces, cams)
+    for c, cam in enumerate(cams):
+        def load(kind, *name):
+            return cv2.imread(str(tmp_path.joinpath(kind, *name))).astype(float)
+
+        diff, direct = load("differential", cam.name, "000000.png"), load("direct", cam.name, "000000.png")
+        plate = load("direct", "background", f"{cam.name}.png")
+        body = masks[c] > 0
+        assert np.abs(diff - direct).mean() < 3.0, cam.name  # 1.9-2.0 measured: the two renders' noise
+        assert abs((diff - direct).mean()) < 1.0, cam.name  # -0.1 to -0.2 measured
+        assert np.abs(diff - direct)[body].mean() < 3.0, cam.name  # 1.4-1.5 measured
+        # the spheres' shadows and reflections outside the crop, where only the pair carries them
+        x0, y0, x1, y1 = crop_box(cam.K, cam.R, cam.t, verts, cam.size, CROP_MARGIN)
+        shadow = np.abs(direct - plate).max(axis=2) > 4
+        shadow[y0:y1, x0:x1] = False
+        assert shadow.sum() > 300, (cam.name, shadow.sum())
+        depth_direct, depth_diff = (direct - plate)[shadow].mean(), (diff - plate)[shadow].mean()
+        # measured -5.9 / -5.8 and -18.5 / -19.8; without the pair's effect (plate only) -5.9 / -0.7
+        assert depth_direct < -3 and abs(depth_diff - depth_direct) < 0.25 * abs(depth_direct), cam.name

@@ -4,7 +4,8 @@
 to ``python -m blender_addon.synth_cycles JOB.npz OUT`` (the same interpreter, bpy as a module) as
 plain arrays; that script builds a closed room (checkered floor, brick walls, ceiling), three area
 lights and the performer (per-vertex albedo into a cloth-like Principled BSDF), renders the clean
-plates and every frame from every camera with Cycles on the CPU (few samples + OpenImageDenoise),
+plates and every frame from every camera with Cycles on the CPU (few samples + OpenImageDenoise;
+each frame by differential rendering: plate + the performer's effect + a crop around the performer),
 and writes PNGs that are read back here. What the camera adds comes afterwards, as in the raster
 renderer: a per-camera colour gain (white balance) and Gaussian sensor noise.
 
@@ -52,7 +53,9 @@ class CyclesSettings:
 
     Attributes
     ----------
-    samples : path-tracing samples per pixel (>= 1); few, the denoiser does the rest.
+    samples : path-tracing samples per pixel (>= 1) on the performer; few, the denoiser does the rest.
+        With plates and denoising the rest of each image is differential (the plates at twice the
+        samples, plus a 1-sample pair for the performer's shadows; blender_addon/synth_cycles.py).
     denoise : run OpenImageDenoise on every image (bpy 5.0.1 ships it).
     threads : CPU threads for Cycles, 0 = all.
     alpha_frames : frames that also get Cycles' coverage pass (to compare with the masks).
