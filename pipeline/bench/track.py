@@ -136,6 +136,11 @@ def run(args: argparse.Namespace) -> dict:
                 "s_per_frame": float(np.mean([t["seconds_per_frame"] for _, t in per_session])),
                 "evals_per_frame": int(args.particles * args.layers),
                 "sessions": [str(s) for s in sessions],
+                "per_session": [
+                    {"session": s.name, "s_per_frame": t["seconds_per_frame"],
+                     **{k: e[k] for k in ("mpjpe_mean_mm", "mpjpe_std_mm", "mpjpe_max_mm")}}
+                    for s, (e, t) in zip(sessions, per_session, strict=True)
+                ],  # fmt: skip
                 "frames": args.frames,
                 "resolution": args.resolution,
                 "start": "truth" if args.from_truth else "mocap init",
