@@ -167,6 +167,27 @@ def test_init_fits_height_and_refuses_bad_input(session, tmp_path, capsys):
     assert "outside" in capsys.readouterr().err
 
 
+def test_apparent_height_of_a_jump(tmp_path):
+    # CMU 01_01 from frame 390 at 30 fps (the jumps benchmark start): in the air at frame 0, so the
+    # top of its silhouettes reads well above the standing height; over the frames, floor-corrected,
+    # the apparent height is within a few centimetres of it
+    import json
+
+    from pipeline.track.init import HEIGHT_OFFSET, apparent_height, silhouette_centre, silhouette_edge_height
+    from pipeline.track.observations import ObservationConfig, Observer
+    from pipeline.track.run import open_session
+
+    config = SynthConfig(frames=21, start=390, rig=RingRig(size=(320, 240)), seed=3)
+    path = make_session(read_bvh(DATA / "cmu" / "01_01.bvh"), tmp_path / "jump", config=config)
+    truth = json.loads((path / "gt" / "subject.json").read_text())["measured_height_m"]
+    observer = Observer(open_session(path), ObservationConfig(long_side=240))
+    obs = observer.observe(0, colour=False)
+    top0 = silhouette_edge_height(obs, observer.cameras, silhouette_centre(obs, observer.cameras), "top")
+    height = apparent_height(observer, range(0, 21, 3))
+    assert top0 - truth > 0.08  # the premise: frame 0 is in the air
+    assert abs(height + HEIGHT_OFFSET - truth) < 0.05, (height, truth)
+
+
 def test_quick_demo_runs_end_to_end(tmp_path, capsys):
     assert main(["demo", "--quick", "--frames", "3", "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out

@@ -100,6 +100,10 @@ class InitConfig:
                              field="fit_energy")
 
 
+HEIGHT_FRAMES = 60  # frames from the fitted one over which the apparent height is read
+HEIGHT_OFFSET = 0.05  # standing height - apparent height (apparent_height; 0-6 cm off on 6 sessions)
+
+
 class ShapeModel:
     """Shape features -> a body. ``names``, ``lower``/``upper`` bounds, ``start`` features, ``make``."""
 
@@ -197,16 +201,20 @@ def silhouette_centre(obs: FrameObservations, cameras: Sequence) -> np.ndarray:
     return point
 
 
-def silhouette_top_height(obs: FrameObservations, cameras: Sequence, centre: np.ndarray) -> float | None:
-    """Height of the top of the performer (metres): per view, the ray through the highest silhouette
-    pixel meets the vertical line through ``centre``; the median over the views."""
+def silhouette_edge_height(
+    obs: FrameObservations, cameras: Sequence, centre: np.ndarray, edge: str = "top"
+) -> float | None:
+    """Height (metres) of the top (``edge="top"``) or the bottom (``"bottom"``) of the performer: per
+    view, the ray through the highest / lowest silhouette pixel meets the vertical line through
+    ``centre``; the median over the views (``None`` when fewer than two views see enough)."""
     heights = []
     for m, cam in zip(obs.masks, cameras, strict=True):
         ys, xs = np.nonzero(m)
         if len(ys) < 20:
             continue
-        row = ys.min()
-        px = np.array([xs[ys == row].mean(), row - 0.5])  # the upper edge of the top pixel
+        row = ys.min() if edge == "top" else ys.max()
+        # the upper edge of the top pixel, the lower edge of the bottom one
+        px = np.array([xs[ys == row].mean(), row - 0.5 if edge == "top" else row + 0.5])
         origin, d = cam.back_project_rays(px)
         # closest point of the ray to the vertical line through the centre (horizontal distance)
         o, dh = origin[:2] - centre[:2], d[:2]
@@ -217,6 +225,37 @@ def silhouette_top_height(obs: FrameObservations, cameras: Sequence, centre: np.
         if t > 0:
             heights.append(float(origin[2] + t * d[2]))
     return float(np.median(heights)) if len(heights) >= 2 else None
+
+
+def silhouette_top_height(obs: FrameObservations, cameras: Sequence, centre: np.ndarray) -> float | None:
+    """Height of the top of the performer (metres), :func:`silhouette_edge_height` with ``"top"``."""
+    return silhouette_edge_height(obs, cameras, centre, "top")
+
+
+def apparent_height(observer: Observer, frames: Sequence[int]) -> float | None:
+    """The height the performer appears to have over ``frames`` (metres): per frame the top of the
+    silhouettes minus their bottom where that is above the floor (a performer in the air), the median
+    over the frames (robust to arms raised above the head, a crouch, a tucked jump).
+
+    One frame is not enough: on the jumps sessions frame 0 is in the air (toes 0.21-0.24 m up) and
+    its top read 0.15-0.17 m above the standing height. Over every 3rd frame of the four 60-frame
+    Cycles sessions and the demo walk the median reads 5-11 cm below the standing height (head top
+    of a moving person, pixel-centre sampling), the capsule test body 2 cm: :data:`HEIGHT_OFFSET`
+    is added.
+    """
+    readings = []
+    for f in frames:
+        obs = observer.observe(int(f), colour=False)
+        try:
+            centre = silhouette_centre(obs, observer.cameras)
+        except InputError:
+            continue
+        top = silhouette_edge_height(obs, observer.cameras, centre, "top")
+        bottom = silhouette_edge_height(obs, observer.cameras, centre, "bottom")
+        if top is None:
+            continue
+        readings.append(top - max(bottom if bottom is not None else 0.0, 0.0))
+    return float(np.median(readings)) if readings else None
 
 
 @dataclass
@@ -245,19 +284,24 @@ def initialise(
     images = observer.images(frame) if snapshots is not None else None
     features = shape.start.copy()
     centre = silhouette_centre(obs, cams)
+    lift = 0.0
     if "height" in shape.names:
-        # start the shape from the height the silhouettes show; a walking person's head top is a few
-        # centimetres below their standing height (4-6 cm on two synthetic walks at 240 px: +3 cm)
-        top = silhouette_top_height(obs, cams, centre)
-        if top is not None:
+        # start the shape from the height the silhouettes show over the first frames
+        n = observer.session.n_frames
+        height = apparent_height(observer, range(frame, min(n, frame + HEIGHT_FRAMES), 3))
+        if height is not None:
             k = shape.names.index("height")
-            features[k] = float(np.clip(top + 0.03, shape.lower[k], shape.upper[k]))
+            features[k] = float(np.clip(height + HEIGHT_OFFSET, shape.lower[k], shape.upper[k]))
+            top = silhouette_edge_height(obs, cams, centre, "top")
+            if top is not None:
+                # a performer in the air at the fitted frame: start the root that far up
+                lift = max(0.0, top + HEIGHT_OFFSET - features[k])
     body = shape.make(features)
     sk = body.skeleton
     limits = load_joint_limits(sk)
     bounds = Bounds(limits.lower, limits.upper)
     pose = sk.zero_pose()
-    pose[0:3] = [centre[0] - sk.rest_positions[0, 0], centre[1] - sk.rest_positions[0, 1], 0.0]
+    pose[0:3] = [centre[0] - sk.rest_positions[0, 0], centre[1] - sk.rest_positions[0, 1], lift]
     rng = np.random.default_rng(config.seed)
     stages: list[dict] = []
     dof = {d.name: i for i, d in enumerate(sk.dofs)}
