@@ -227,11 +227,6 @@ def silhouette_edge_height(
     return float(np.median(heights)) if len(heights) >= 2 else None
 
 
-def silhouette_top_height(obs: FrameObservations, cameras: Sequence, centre: np.ndarray) -> float | None:
-    """Height of the top of the performer (metres), :func:`silhouette_edge_height` with ``"top"``."""
-    return silhouette_edge_height(obs, cameras, centre, "top")
-
-
 def apparent_height(observer: Observer, frames: Sequence[int]) -> float | None:
     """The height the performer appears to have over ``frames`` (metres): per frame the top of the
     silhouettes minus their bottom where that is above the floor (a performer in the air), the median
@@ -306,10 +301,9 @@ def initialise(
     stages: list[dict] = []
     dof = {d.name: i for i, d in enumerate(sk.dofs)}
 
-    def pose_stage(start: np.ndarray, active: list[int], sigma: np.ndarray, particles: int | None = None,
-                   layers: int | None = None) -> tuple[np.ndarray, float]:
+    def pose_stage(start: np.ndarray, active: list[int], sigma: np.ndarray) -> tuple[np.ndarray, float]:
         """CMA-Annealing over the ``active`` DOFs of ``start``, the other DOFs held."""
-        n_part, n_lay = particles or config.particles, layers or config.layers
+        n_part, n_lay = config.particles, config.layers
         scene = Scene(body.pose_vertices, cams, body.mesh.faces)
         lik = make_likelihood("relaxed", obs, scene, layers=n_lay)
         act = np.array(active)
