@@ -303,9 +303,8 @@ def initialise(
 
     def pose_stage(start: np.ndarray, active: list[int], sigma: np.ndarray) -> tuple[np.ndarray, float]:
         """CMA-Annealing over the ``active`` DOFs of ``start``, the other DOFs held."""
-        n_part, n_lay = config.particles, config.layers
         scene = Scene(body.pose_vertices, cams, body.mesh.faces)
-        lik = make_likelihood("relaxed", obs, scene, layers=n_lay)
+        lik = make_likelihood("relaxed", obs, scene, layers=config.layers)
         act = np.array(active)
 
         def energy_of(x: np.ndarray) -> np.ndarray:
@@ -313,11 +312,11 @@ def initialise(
             full[:, act] = x
             return lik(full)
 
-        res = CMAAnnealing(n_particles=n_part).run(
+        res = CMAAnnealing(n_particles=config.particles).run(
             LayeredEnergy(_Adapter(energy_of, lik)),
             start[act],
             np.diag(sigma**2),
-            budget=n_part * n_lay,
+            budget=config.particles * config.layers,
             bounds=Bounds(bounds.lower[act], bounds.upper[act]),
             rng=rng,
         )
@@ -325,7 +324,7 @@ def initialise(
         out[act] = res.x
         # energies of different layers are not comparable (the relaxation narrows): score the
         # result at the sharpest layer, so headings and stages compare like with like
-        lik.set_layer(n_lay - 1)
+        lik.set_layer(config.layers - 1)
         return out, float(lik(out[None])[0])
 
     def whole_pose_stage(start: np.ndarray) -> tuple[np.ndarray, float]:
