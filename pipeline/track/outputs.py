@@ -49,7 +49,7 @@ def write_outputs(
             "layers": config.layers,
             "likelihoods": list(config.likelihoods),
             "optimiser": config.optimiser,
-            "popsize": config.popsize if config.optimiser == "cmaes" else None,
+            "popsize": config.cmaes_popsize if config.optimiser == "cmaes" else None,
             "temporal": config.temporal,
             "noise_scale": config.noise_scale,
             "beta": config.beta,

@@ -168,6 +168,12 @@ class TrackConfig:
             raise InputError(f"must be positive, got {self.noise_scale}", field="noise_scale")
 
     @property
+    def cmaes_popsize(self) -> int:
+        """The CMA-ES population used: ``popsize``, smaller where the budget would give under four
+        generations."""
+        return max(2, min(self.popsize, self.particles * self.layers // 4))
+
+    @property
     def needs_colour(self) -> bool:
         return bool(COLOUR_TERMS & set(self.likelihoods))
 
@@ -300,15 +306,8 @@ class Tracker:
         if self.config.optimiser == "apf":
             return AnnealedParticleFilter(n_particles=n, alpha=0.5)
         if self.config.optimiser == "cmaes":
-            return CMAES(popsize=self.popsize)
+            return CMAES(popsize=self.config.cmaes_popsize)
         return CMAAnnealing(n_particles=n)
-
-    @property
-    def popsize(self) -> int:
-        """The CMA-ES population: ``config.popsize``, smaller where the budget would give under four
-        generations."""
-        budget = self.config.particles * self.config.layers
-        return max(2, min(self.config.popsize, budget // 4))
 
     def likelihood(self, frame: int) -> Likelihood:
         """The combined likelihood of one frame."""
