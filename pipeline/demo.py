@@ -47,6 +47,21 @@ def ensure_shape_space() -> Path:
     return path
 
 
+def make_performer(folder: Path):
+    """The demo's MakeHuman performer (1.78 m, 72 kg) written to ``folder``: (tracking body, body with
+    the full mesh for rendering)."""
+    from pipeline.body import proxy as px
+    from pipeline.body import shape_space as ss
+    from pipeline.body import subject as subj
+    from pipeline.body.loader import load_body
+
+    space = ss.load(ensure_shape_space())
+    s = subj.make_subject(space, {"height": 1.78, "weight": 72.0})
+    subj.save_subject(s, folder)
+    px.save_proxy(px.make_proxy(s), folder)
+    return load_body(folder), load_body(folder, mesh="full")
+
+
 def run_demo(out: Path, *, quick: bool = False, frames: int | None = None, seed: int = 0) -> dict:
     """Run the demo into ``out``; returns the summary printed by ``mocap demo``."""
     from pipeline.evaluate.metrics import format_table, mpjpe
@@ -65,17 +80,7 @@ def run_demo(out: Path, *, quick: bool = False, frames: int | None = None, seed:
     session = out / "session"
     body = render = None
     if not quick:
-        from pipeline.body import proxy as px
-        from pipeline.body import shape_space as ss
-        from pipeline.body import subject as subj
-        from pipeline.body.loader import load_body
-
-        space = ss.load(ensure_shape_space())
-        performer = out / "performer"
-        s = subj.make_subject(space, {"height": 1.78, "weight": 72.0})
-        subj.save_subject(s, performer)
-        px.save_proxy(px.make_proxy(s), performer)
-        body, render = load_body(performer), load_body(performer, mesh="full")
+        body, render = make_performer(out / "performer")
     if not (session / "calibration.toml").is_file():
         print(f"[1/4] synthesising the demo session ({n_frames} frames, 4 cameras {size[0]}x{size[1]})")
         make_session(

@@ -65,19 +65,11 @@ def test_cmaes_tracks_the_demo_walk_better_than_cma_annealing(tmp_path):
     # the demo's setting (MakeHuman performer rendered with the full mesh, 4 cameras 320x240,
     # 200 x 10 evaluations per frame, from the true subject and first pose): CMA-Annealing drifts from
     # the second frame on, CMA-ES follows (tracker.py docstring: 18 against 84 mm over 12 frames)
-    from pipeline.body import proxy as px
-    from pipeline.body import shape_space as ss
-    from pipeline.body import subject as subj
-    from pipeline.demo import DEMO_CLIP, ensure_shape_space
+    from pipeline.demo import DEMO_CLIP, make_performer
 
-    space = ss.load(ensure_shape_space())
-    performer = tmp_path / "performer"
-    s = subj.make_subject(space, {"height": 1.78, "weight": 72.0})
-    subj.save_subject(s, performer)
-    px.save_proxy(px.make_proxy(s), performer)
+    body, render = make_performer(tmp_path / "performer")
     session = make_session(
-        read_bvh(DEMO_CLIP), tmp_path / "session", body=load_body(performer),
-        render_body=load_body(performer, mesh="full"),
+        read_bvh(DEMO_CLIP), tmp_path / "session", body=body, render_body=render,
         config=SynthConfig(frames=12, rig=RingRig(size=(320, 240)), seed=0),
     )  # fmt: skip
     errors = {}
