@@ -55,7 +55,8 @@ class CyclesSettings:
     ----------
     samples : path-tracing samples per pixel (>= 1) on the performer; few, the denoiser does the rest.
         With plates and denoising the rest of each image is differential (the plates at twice the
-        samples, plus a 1-sample pair for the performer's shadows; blender_addon/synth_cycles.py).
+        samples, plus a 2-sample half-resolution pair for the performer's shadows;
+        blender_addon/synth_cycles.py).
     denoise : run OpenImageDenoise on every image (bpy 5.0.1 ships it).
     threads : CPU threads for Cycles, 0 = all.
     alpha_frames : frames that also get Cycles' coverage pass (to compare with the masks).
