@@ -18,7 +18,7 @@ def test_bench_optimisers_writes_the_issue_schema(tmp_path, capsys):
     rec = json.loads(js.read_text())
     assert set(rec["functions"]) == {"ackley", "rosenbrock"}
     for per in rec["functions"].values():
-        assert set(per) == {"sa", "pso", "cmaes", "pycma", "cma_annealing"}
+        assert set(per) == {"apf", "pso", "cmaes", "pycma", "cma_annealing"}
         for m in per.values():
             assert set(m) >= {"evals", "mean_best", "std_best", "final_mean", "final_std"}
             assert len(m["evals"]) == len(m["mean_best"]) == len(m["std_best"])

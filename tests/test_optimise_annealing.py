@@ -64,7 +64,7 @@ def test_edge_cases():
         solve_lambda(e, 0.0)
 
 
-def test_sa_layers_use_the_target_survival_rate():
+def test_apf_layers_use_the_target_survival_rate():
     opt = AnnealedParticleFilter(n_particles=50, alpha=(0.3, 0.5, 0.7))
     seen = []
 
@@ -80,7 +80,7 @@ def test_sa_layers_use_the_target_survival_rate():
     assert res.energy < sphere(np.full(4, 2.0))[0]
 
 
-def test_sa_config_validation():
+def test_apf_config_validation():
     with pytest.raises(InputError, match="alpha"):
         AnnealedParticleFilter(alpha=1.5)
     with pytest.raises(InputError, match="n_particles"):

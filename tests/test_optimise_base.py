@@ -11,20 +11,14 @@ from hypothesis import strategies as st
 
 from pipeline.body import rotations
 from pipeline.errors import InputError
+from pipeline.optimise import METHODS, TRACKER_METHODS, minimise
 from pipeline.optimise.annealing import AnnealedParticleFilter
-from pipeline.optimise.base import (
-    AdditivePerturbation,
-    Bounds,
-    EnergyCounter,
-    SequentialOptimiser,
-    TangentPerturbation,
-    TrackingState,
-    check_problem,
-    minimise,
-    reflect,
-)
+from pipeline.optimise.base import EnergyCounter, check_problem
+from pipeline.optimise.bounds import Bounds, reflect
 from pipeline.optimise.cma_annealing import CMAAnnealing
 from pipeline.optimise.functions import sphere
+from pipeline.optimise.perturbation import AdditivePerturbation, TangentPerturbation
+from pipeline.optimise.sequential import SequentialOptimiser, TrackingState
 
 
 @settings(max_examples=200, deadline=None)
@@ -145,6 +139,31 @@ def test_minimise_dispatch_and_unknown_method():
         minimise(sphere, np.ones(3), np.eye(3), method="nelder-mead")
 
 
+def test_registry_names_every_method_once_and_the_tracker_its_three():
+    for name, method in METHODS.items():
+        assert method.cls.name == name, f"{method.cls.__name__} is named {method.cls.name!r}, not {name!r}"
+        assert method.description and "\n" not in method.description, name
+        opt = method.make(7)
+        assert getattr(opt, method.population) == 7, f"{name}: make(7) did not set {method.population}"
+        r = minimise(sphere, np.ones(3), np.eye(3) * 0.1, method=name, budget=60, rng=0)
+        assert r.method == name and r.n_evals <= 60
+    assert set(METHODS) == {"pf", "apf", "pso", "cmaes", "cma_annealing"}
+    assert TRACKER_METHODS == ("cmaes", "cma_annealing", "apf"), "mocap track --optimiser changed its choices"
+
+
+def test_the_track_command_offers_the_registry_s_tracker_methods():
+    import argparse
+
+    from pipeline.commands import track
+
+    parser = argparse.ArgumentParser()
+    track.add_arguments(parser)
+    action = next(a for a in parser._actions if a.dest == "optimiser")
+    assert tuple(action.choices) == TRACKER_METHODS and action.default == "cmaes"
+    for name in TRACKER_METHODS:
+        assert METHODS[name].description in action.help
+
+
 def test_sequential_optimiser_carries_particles_and_blends_covariance():
     d = 5
     P0 = np.eye(d) * 0.04
@@ -193,7 +212,6 @@ def test_additive_is_default():
 
 def test_tangent_perturbation_with_per_joint_orders_and_signs():
     from pipeline.body import rotations
-    from pipeline.optimise.base import TangentPerturbation
 
     rng = np.random.default_rng(3)
     pert = TangentPerturbation(((0, 1, 2), (3, 4, 5)), orders=("XYZ", "YXZ"), signs=((-1, 1, 1), (1, -1, 1)))

@@ -7,7 +7,7 @@ import pytest
 
 from pipeline.errors import InputError
 from pipeline.optimise.annealing import survival_rate
-from pipeline.optimise.base import Bounds
+from pipeline.optimise.bounds import Bounds
 from pipeline.optimise.cma_annealing import CMAAnnealing
 from pipeline.optimise.cma_annealing_reference import cma_annealing_reference, find_lambda, survival
 from pipeline.optimise.functions import ackley, rosenbrock

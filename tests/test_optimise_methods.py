@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from pipeline.optimise.annealing import AnnealedParticleFilter
-from pipeline.optimise.base import Bounds
+from pipeline.optimise.bounds import Bounds
 from pipeline.optimise.cma_annealing import CMAAnnealing
 from pipeline.optimise.cmaes import CMAES
 from pipeline.optimise.functions import rosenbrock, sphere
@@ -15,7 +15,7 @@ from pipeline.optimise.pso import ParticleSwarm
 
 OPTIMISERS = {
     "pf": ParticleFilter(n_particles=30),
-    "sa": AnnealedParticleFilter(n_particles=30),
+    "apf": AnnealedParticleFilter(n_particles=30),
     "pso": ParticleSwarm(n_particles=20),
     "cmaes": CMAES(),
     "cma_annealing": CMAAnnealing(n_particles=30),
@@ -92,7 +92,7 @@ def test_converges_on_a_sphere(name):
     assert res.energy < {"pso": 1e-3, "cmaes": 1e-10}[name]
 
 
-def test_cma_annealing_beats_sa_in_the_tracking_regime():
+def test_cma_annealing_beats_apf_in_the_tracking_regime():
     """10 layers (the tracker's 200 x 10): the learnt covariance and the velocity make CMA-Annealing
     converge further than the annealed particle filter, whose final spread is fixed by its schedule."""
     d25 = 25
@@ -103,15 +103,15 @@ def test_cma_annealing_beats_sa_in_the_tracking_regime():
                            200, 50.0),
     }
     for case, (f, x0, p0, n, limit) in cases.items():
-        sa = np.median([AnnealedParticleFilter(n_particles=n).run(f, x0, p0, budget=10 * n, rng=s).energy
+        apf = np.median([AnnealedParticleFilter(n_particles=n).run(f, x0, p0, budget=10 * n, rng=s).energy
                         for s in range(5)])
         ca = np.median([CMAAnnealing(n_particles=n).run(f, x0, p0, budget=10 * n, rng=s).energy
                         for s in range(5)])
-        assert ca < 0.5 * sa, f"{case}: CMA-Annealing {ca} vs SA {sa}"
+        assert ca < 0.5 * apf, f"{case}: CMA-Annealing {ca} vs APF {apf}"
         assert ca < limit
 
 
-@pytest.mark.parametrize("name", ["pf", "sa", "pso", "cma_annealing"])
+@pytest.mark.parametrize("name", ["pf", "apf", "pso", "cma_annealing"])
 def test_carried_particles_start_the_next_run(name):
     opt = OPTIMISERS[name]
     carried = np.random.default_rng(0).normal(size=(50, D)) * 0.01 + 1.0

@@ -8,11 +8,14 @@ every method from the same initial position, drawn uniformly in the domain from 
 
 Methods and their settings (fixed here so the table is reproducible):
 
-- ``sa``: annealed particle filter (Alg. 5), 100 particles x 40 layers, survival rate 0.8;
+- ``apf``: annealed particle filter (Alg. 5), 100 particles x 40 layers, survival rate 0.8;
 - ``pso``: particle swarm (Alg. 6), 40 particles x 100 iterations, inertia 0.9 -> 0.4, c_l = c_g = 2;
 - ``cmaes``: our CMA-ES (Alg. 8), default population (14 in 30-D);
 - ``pycma``: pycma's ``CMAEvolutionStrategy`` (defaults, ``bounds`` = the domain), ask/tell;
 - ``cma_annealing``: CMA-Annealing (Alg. 9), 200 particles x 20 layers, alpha 0.3 -> 1.
+
+``--methods`` also takes every other method of the registry (:data:`pipeline.optimise.METHODS`, e.g.
+``pf``), run with its default parameters; labels come from the registry.
 
 Outputs: a markdown table of mean +- std of the best value after 1/4, 1/2 and all of the budget
 (1000, 2000, 4000), a convergence plot per function (mean best over runs, log scale) with
@@ -35,22 +38,29 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.io.atomic import atomic_save, atomic_write
-from pipeline.optimise.annealing import AnnealedParticleFilter
-from pipeline.optimise.base import Bounds, EnergyCounter
-from pipeline.optimise.cma_annealing import CMAAnnealing
-from pipeline.optimise.cmaes import CMAES
+from pipeline.optimise import (
+    CMAES,
+    AnnealedParticleFilter,
+    Bounds,
+    CMAAnnealing,
+    EnergyCounter,
+    Optimiser,
+    ParticleSwarm,
+)
+from pipeline.optimise import METHODS as REGISTRY
 from pipeline.optimise.functions import BENCHMARKS, BenchmarkFunction
-from pipeline.optimise.pso import ParticleSwarm
 
-METHODS = ("sa", "pso", "cmaes", "pycma", "cma_annealing")
-LABELS = {"sa": "SA-PF", "pso": "PSO", "cmaes": "CMA-ES (ours)", "pycma": "CMA-ES (pycma)",
-          "cma_annealing": "CMA-Annealing"}
-OPTIMISERS = {
-    "sa": AnnealedParticleFilter(n_particles=100, alpha=0.8),
+# the thesis' comparison in table order, settings fixed so the table is reproducible
+OPTIMISERS: dict[str, Optimiser] = {
+    "apf": AnnealedParticleFilter(n_particles=100, alpha=0.8),
     "pso": ParticleSwarm(n_particles=40),
     "cmaes": CMAES(),
     "cma_annealing": CMAAnnealing(n_particles=200),
 }
+ORACLE = "pycma"
+METHODS = ("apf", "pso", "cmaes", ORACLE, "cma_annealing")  # the default --methods: pycma beside ours
+LABELS = {**{name: m.label for name, m in REGISTRY.items()},
+          "cmaes": "CMA-ES (ours)", ORACLE: "CMA-ES (pycma)"}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -90,12 +100,13 @@ def _run_pycma(fn: BenchmarkFunction, x0: np.ndarray, sigma0: float, budget: int
 def _history(method: str, fn: BenchmarkFunction, x0: np.ndarray, budget: int, seed: int) -> np.ndarray:
     """(budget,) best-so-far energy per evaluation of one run (padded with its last value)."""
     width = fn.high - fn.low
-    if method == "pycma":
+    if method == ORACLE:
         h = _run_pycma(fn, x0, width / 6.0, budget, seed)
     else:
         bounds = Bounds.box(fn.low, fn.high, x0.size)
         P0 = np.eye(x0.size) * (width / 6.0) ** 2
-        h = OPTIMISERS[method].run(fn, x0, P0, budget=budget, bounds=bounds, rng=seed).history
+        opt = OPTIMISERS[method] if method in OPTIMISERS else REGISTRY[method].cls()
+        h = opt.run(fn, x0, P0, budget=budget, bounds=bounds, rng=seed).history
     if h.size < budget:
         h = np.concatenate([h, np.full(budget - h.size, h[-1] if h.size else math.inf)])
     return h
@@ -156,13 +167,8 @@ def overhead(repeats: int = 200, n: int = 200, d: int = 25, layers: int = 10) ->
         trivial(rng.standard_normal((n, d)))
     energy_us = (time.perf_counter() - t) / (repeats * layers) * 1e6 - base_us
     result = {"n_particles": n, "dim": d, "layers": layers, "baseline_noise_us": base_us}
-    configs = {
-        "sa": AnnealedParticleFilter(n_particles=n),
-        "pso": ParticleSwarm(n_particles=n),
-        "cmaes": CMAES(popsize=n),
-        "cma_annealing": CMAAnnealing(n_particles=n),
-    }
-    for name, opt in configs.items():
+    for name in OPTIMISERS:
+        opt = REGISTRY[name].make(n)  # N particles per layer / samples per generation, defaults otherwise
         reps = max(repeats // 10, 5)
         t = time.perf_counter()
         for r in range(reps):
@@ -219,9 +225,10 @@ def run(args: argparse.Namespace) -> dict:
         if f not in BENCHMARKS:
             raise InputError(f"unknown function {f!r}; choose from {', '.join(BENCHMARKS)}",
                              field="--functions")
+    known = (*REGISTRY, ORACLE)
     for m in methods:
-        if m not in METHODS:
-            raise InputError(f"unknown method {m!r}; choose from {', '.join(METHODS)}", field="--methods")
+        if m not in known:
+            raise InputError(f"unknown method {m!r}; choose from {', '.join(known)}", field="--methods")
     if args.runs < 1 or args.evals < 4 or args.dim < 2:
         raise InputError("need --runs >= 1, --evals >= 4 and --dim >= 2", field="--runs")
 
@@ -236,7 +243,7 @@ def run(args: argparse.Namespace) -> dict:
         lines += ["", "Optimiser overhead per layer, N = 200, D = 25 (trivial energy), and as a multiple of "
                   "drawing the layer's (200, 25) Gaussian noise in the same run:", "",
                   "| method | us per layer | x noise draw |", "|---|---|---|"]
-        for m in ("sa", "pso", "cmaes", "cma_annealing"):
+        for m in OPTIMISERS:
             rec = over[m]
             lines.append(f"| {LABELS[m]} | {rec['us_per_layer']:.0f} | {rec['ratio_to_noise_draw']:.1f} |")
     report = "\n".join(lines) + "\n"

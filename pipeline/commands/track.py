@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from pipeline.optimise import METHODS, TRACKER_METHODS
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("session", type=Path, help="SESSION folder (calibration + frames or videos)")
@@ -24,9 +26,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--optimiser",
-        choices=["cmaes", "cma_annealing", "apf"],
+        choices=TRACKER_METHODS,
         default="cmaes",
-        help="CMA-ES (Alg. 8, default), CMA-Annealing (Alg. 9) or the annealed particle filter (Alg. 5)",
+        help="; ".join(f"{name}: {METHODS[name].description}" for name in TRACKER_METHODS)
+        + " (default cmaes)",
     )
     parser.add_argument(
         "--popsize", type=int, default=40, help="CMA-ES population per generation (default 40)"

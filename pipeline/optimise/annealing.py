@@ -37,23 +37,10 @@ from typing import ClassVar
 import numpy as np
 
 from pipeline.errors import InputError
-from pipeline.optimise.base import (
-    AdditivePerturbation,
-    Bounds,
-    Energy,
-    EnergyCounter,
-    OptimiseResult,
-    Perturbation,
-    check_problem,
-    enforce,
-    gaussian_noise,
-    make_result,
-    psd_sqrt,
-    starting_particles,
-    weights_from_energies,
-)
+from pipeline.optimise.base import Optimiser, OptimiseResult, Problem
+from pipeline.optimise.bounds import enforce
 from pipeline.optimise.resampling import get_scheme
-from pipeline.validate import as_rng
+from pipeline.optimise.sampling import gaussian_noise, psd_sqrt
 
 log = logging.getLogger(__name__)
 
@@ -64,6 +51,28 @@ _U_MIN, _U_MAX = -40.0, 700.0  # lambda * mean(E - min E) in [4e-18, 1e304]
 def _lse(a: np.ndarray) -> float:
     amax = a.max()
     return float(amax + math.log(np.exp(a - amax).sum()))
+
+
+def weights_from_energies(energies: np.ndarray, lam: float) -> np.ndarray:
+    """Normalised ``w_i ∝ exp(-lam E_i)`` (eq. 5.1.1) computed stably; ``inf`` energies get 0.
+
+    With no finite energy the weights are uniform.
+    """
+    finite = np.isfinite(energies)
+    w = np.zeros(energies.shape)
+    if not finite.any():
+        return np.full(energies.shape, 1.0 / energies.size)
+    e = energies[finite]
+    d = e - e.min()
+    if not math.isfinite(lam):
+        w[finite] = (d == 0.0).astype(np.float64)
+        return w / w.sum()
+    if lam > 1e100:  # lam * d may overflow to inf (weight 0): expected, not worth a warning
+        with np.errstate(over="ignore"):
+            w[finite] = np.exp(-lam * d)
+    else:
+        w[finite] = np.exp(-lam * d)
+    return w / w.sum()
 
 
 def survival_rate(energies: np.ndarray, lam: float) -> float:
@@ -146,7 +155,7 @@ def solve_lambda(energies: np.ndarray, alpha: float) -> float:
 
 
 @dataclass(frozen=True)
-class AnnealedParticleFilter:
+class AnnealedParticleFilter(Optimiser):
     """Simulated-annealing (annealed) particle filter, Alg. 5.
 
     Parameters
@@ -160,7 +169,7 @@ class AnnealedParticleFilter:
     n_particles: int = 200
     alpha: float | tuple[float, ...] = 0.5
     resampling: str = "systematic"
-    name: ClassVar[str] = "sa"
+    name: ClassVar[str] = "apf"
 
     def __post_init__(self) -> None:
         if int(self.n_particles) < 2:
@@ -177,30 +186,14 @@ class AnnealedParticleFilter:
         a = np.atleast_1d(np.asarray(self.alpha, dtype=np.float64))
         return np.concatenate([a, np.full(max(0, n_layers - a.size), a[-1])])[:n_layers]
 
-    def run(
-        self,
-        energy: Energy,
-        x0: np.ndarray,
-        P0: np.ndarray,
-        *,
-        budget: int,
-        bounds: Bounds | None = None,
-        rng: np.random.Generator | int | None = None,
-        perturbation: Perturbation | None = None,
-        particles: np.ndarray | None = None,
-        weights: np.ndarray | None = None,
-    ) -> OptimiseResult:
-        """Minimise ``energy`` (see :mod:`pipeline.optimise.base` for the interface)."""
-        x0, P0 = check_problem(x0, P0, bounds)
-        rng = as_rng(rng)
-        pert = perturbation or AdditivePerturbation()
+    def _run(self, p: Problem) -> OptimiseResult:
+        counter, rng, pert, bounds = p.counter, p.rng, p.perturbation, p.bounds
         resample = get_scheme(self.resampling)
         n = int(self.n_particles)
-        counter = EnergyCounter(energy, x0.size, budget)
-        n_layers = -(-int(budget) // n)
+        n_layers = -(-counter.budget // n)
         alphas = self.alphas(n_layers)
-        x = starting_particles(x0, P0, n, rng, pert, bounds, particles, weights)
-        factor = psd_sqrt(P0)
+        x = p.start(n)
+        factor = psd_sqrt(p.P0)
         lambdas = []
         w = np.full(n, 1.0 / n)
         for m in range(n_layers):
@@ -213,5 +206,5 @@ class AnnealedParticleFilter:
             idx = resample(w, rng, n)
             factor = factor * math.sqrt(alphas[m])  # P_m = alpha_m P_{m-1}
             x = enforce(pert.perturb(x[idx], gaussian_noise(rng, factor, n), rng), bounds)
-        return make_result(counter, x0, x, w, P0, self.name,
-                           {"lambdas": np.array(lambdas), "alphas": alphas[: len(lambdas)]})
+        return p.result(x, w, p.P0, self.name,
+                        {"lambdas": np.array(lambdas), "alphas": alphas[: len(lambdas)]})

@@ -50,28 +50,15 @@ from typing import ClassVar
 import numpy as np
 
 from pipeline.errors import InputError
-from pipeline.optimise.annealing import solve_lambda
-from pipeline.optimise.base import (
-    AdditivePerturbation,
-    Bounds,
-    Energy,
-    EnergyCounter,
-    OptimiseResult,
-    Perturbation,
-    check_problem,
-    enforce,
-    gaussian_noise,
-    make_result,
-    psd_sqrt,
-    starting_particles,
-    weights_from_energies,
-)
+from pipeline.optimise.annealing import solve_lambda, weights_from_energies
+from pipeline.optimise.base import Optimiser, OptimiseResult, Problem
+from pipeline.optimise.bounds import enforce
 from pipeline.optimise.resampling import get_scheme
-from pipeline.validate import as_rng
+from pipeline.optimise.sampling import gaussian_noise, psd_sqrt
 
 
 @dataclass(frozen=True)
-class CMAAnnealing:
+class CMAAnnealing(Optimiser):
     """CMA-Annealing, Alg. 9 (module docstring).
 
     Parameters
@@ -124,35 +111,19 @@ class CMAAnnealing:
             return np.array([self.alpha_start])
         return np.linspace(self.alpha_start, self.alpha_end, n_layers)
 
-    def run(
-        self,
-        energy: Energy,
-        x0: np.ndarray,
-        P0: np.ndarray,
-        *,
-        budget: int,
-        bounds: Bounds | None = None,
-        rng: np.random.Generator | int | None = None,
-        perturbation: Perturbation | None = None,
-        particles: np.ndarray | None = None,
-        weights: np.ndarray | None = None,
-    ) -> OptimiseResult:
-        """Minimise ``energy`` (see :mod:`pipeline.optimise.base` for the interface)."""
-        x0, P0 = check_problem(x0, P0, bounds)
-        rng = as_rng(rng)
-        pert = perturbation or AdditivePerturbation()
+    def _run(self, p: Problem) -> OptimiseResult:
+        counter, rng, pert, bounds = p.counter, p.rng, p.perturbation, p.bounds
         resample = get_scheme(self.resampling)
         n = int(self.n_particles)
-        counter = EnergyCounter(energy, x0.size, budget)
-        n_layers = -(-int(budget) // n)
+        n_layers = -(-counter.budget // n)
         alphas = self.schedule(n_layers)
         cc, c1, cmu, cv = self.c_c, self.c_1, self.c_mu, self.c_v
 
-        x = starting_particles(x0, P0, n, rng, pert, bounds, particles, weights)
-        P = P0.copy()
+        x = p.start(n)
+        P = p.P0.copy()
         scale = 1.0  # s_m = prod_{j<m} alpha_j
-        p_c = np.zeros(x0.size)
-        mean_prev = x0.copy()
+        p_c = np.zeros(p.dim)
+        mean_prev = p.x0.copy()
         lambdas = []
         w = np.full(n, 1.0 / n)
         for m in range(n_layers):
@@ -185,5 +156,5 @@ class CMAAnnealing:
             noise = gaussian_noise(rng, psd_sqrt(scale * P), n)  # N(0, (prod alpha) P_m)
             x = enforce(pert.perturb(xr + v, noise, rng), bounds)
             mean_prev = mean
-        return make_result(counter, x0, x, w, P, self.name,
-                           {"lambdas": np.array(lambdas), "alphas": alphas[: len(lambdas)], "scale": scale})
+        return p.result(x, w, P, self.name,
+                        {"lambdas": np.array(lambdas), "alphas": alphas[: len(lambdas)], "scale": scale})

@@ -4,7 +4,9 @@ Same algorithm, parameters and random-number consumption as
 :class:`pipeline.optimise.cma_annealing.CMAAnnealing` (whose docstring explains the steps), written
 with explicit loops and plain formulas: survival rate by bisection on ``lambda`` in linear space,
 weights as a loop, covariance updates as sums of outer products, systematic resampling as the
-textbook comb walk. Slow; additive perturbation and systematic resampling only. Tests run both on
+textbook comb walk. Normal draws become noise through the same factor
+:func:`pipeline.optimise.sampling.psd_sqrt` (Cholesky, else eigh), so both turn the same draws into the
+same noise. Slow; additive perturbation and systematic resampling only. Tests run both on
 the same seed and compare.
 """
 
@@ -14,8 +16,9 @@ import math
 
 import numpy as np
 
-from pipeline.optimise.base import Bounds
+from pipeline.optimise.bounds import Bounds
 from pipeline.optimise.cma_annealing import CMAAnnealing
+from pipeline.optimise.sampling import psd_sqrt
 
 
 def survival(energies: list[float], lam: float) -> float:
@@ -55,19 +58,6 @@ def systematic_walk(weights: list[float], u0: float) -> list[int]:
             cum += weights[i]
         out.append(i)
     return out
-
-
-def sqrt_factor(cov: np.ndarray) -> np.ndarray:
-    """``A`` with ``A A^T = cov``: Cholesky, or ``V sqrt(L)`` from eigh if not positive definite.
-
-    (The same choice as the fast version, so both turn the same normal draws into the same noise.)
-    """
-    sym = 0.5 * (cov + cov.T)
-    try:
-        return np.linalg.cholesky(sym)
-    except np.linalg.LinAlgError:
-        vals, vecs = np.linalg.eigh(sym)
-        return vecs * np.sqrt(np.maximum(vals, 0.0))
 
 
 def cma_annealing_reference(
@@ -112,7 +102,7 @@ def cma_annealing_reference(
 
     # first layer: x0 and N - 1 perturbed copies
     z = rng.standard_normal((n, d))
-    A = sqrt_factor(P0)
+    A = psd_sqrt(P0)
     x = np.array([in_bounds(x0 + (A @ z[i] if i > 0 else 0.0)) for i in range(n)])
     P = np.array(P0, dtype=float)
     s = 1.0
@@ -144,7 +134,7 @@ def cma_annealing_reference(
         s *= float(alphas[m])
         parents = systematic_walk(w, rng.random())
         z = rng.standard_normal((n, d))
-        A = sqrt_factor(s * P)
+        A = psd_sqrt(s * P)
         new = []
         for i, k in enumerate(parents):
             xi = x[k]

@@ -40,18 +40,8 @@ from typing import ClassVar
 import numpy as np
 
 from pipeline.errors import InputError
-from pipeline.optimise.base import (
-    AdditivePerturbation,
-    Bounds,
-    Energy,
-    EnergyCounter,
-    OptimiseResult,
-    Perturbation,
-    check_problem,
-    enforce,
-    make_result,
-)
-from pipeline.validate import as_rng
+from pipeline.optimise.base import Optimiser, OptimiseResult, Problem
+from pipeline.optimise.bounds import enforce
 
 
 @dataclass(frozen=True)
@@ -155,7 +145,7 @@ class CMAESState:
 
 
 @dataclass(frozen=True)
-class CMAES:
+class CMAES(Optimiser):
     """CMA-ES (Alg. 8) behind the common interface.
 
     Parameters
@@ -174,28 +164,12 @@ class CMAES:
         if not (self.alpha_mu > 0):
             raise InputError("must be positive", field="alpha_mu")
 
-    def run(
-        self,
-        energy: Energy,
-        x0: np.ndarray,
-        P0: np.ndarray,
-        *,
-        budget: int,
-        bounds: Bounds | None = None,
-        rng: np.random.Generator | int | None = None,
-        perturbation: Perturbation | None = None,
-        particles: np.ndarray | None = None,
-        weights: np.ndarray | None = None,
-    ) -> OptimiseResult:
-        """Minimise ``energy`` (see :mod:`pipeline.optimise.base`); ``particles`` are not used."""
-        x0, P0 = check_problem(x0, P0, bounds)
-        rng = as_rng(rng)
-        pert = perturbation or AdditivePerturbation()
-        n = x0.size
+    def _run(self, p: Problem) -> OptimiseResult:
+        counter, rng, pert, bounds, x0, P0 = p.counter, p.rng, p.perturbation, p.bounds, p.x0, p.P0
+        n = p.dim
         params = CMAParameters.default(n, self.popsize, self.alpha_mu)
         sigma0 = math.sqrt(max(float(np.trace(P0)) / n, 1e-300))
         state = CMAESState(x0, sigma0, P0 / sigma0**2, params, rng)
-        counter = EnergyCounter(energy, n, budget)
         x = np.broadcast_to(x0, (params.popsize, n)).copy()
         e = np.full(params.popsize, np.inf)
         while not counter.exhausted:
@@ -212,5 +186,5 @@ class CMAES:
         w[order] = params.weights * np.isfinite(e[order])
         if w.sum() <= 0:
             w[:] = 1.0
-        return make_result(counter, x0, x, w, state.sigma**2 * state.C, self.name,
+        return p.result(x, w, state.sigma**2 * state.C, self.name,
                            {"sigma": state.sigma, "mean": state.mean.copy(), "generations": state.generation})

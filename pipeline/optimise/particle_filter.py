@@ -27,22 +27,10 @@ from typing import ClassVar
 import numpy as np
 
 from pipeline.errors import InputError
-from pipeline.optimise.base import (
-    AdditivePerturbation,
-    Bounds,
-    Energy,
-    EnergyCounter,
-    OptimiseResult,
-    Perturbation,
-    check_problem,
-    enforce,
-    gaussian_noise,
-    make_result,
-    psd_sqrt,
-    starting_particles,
-)
+from pipeline.optimise.base import Optimiser, OptimiseResult, Problem
+from pipeline.optimise.bounds import enforce
 from pipeline.optimise.resampling import effective_sample_size, get_scheme
-from pipeline.validate import as_rng
+from pipeline.optimise.sampling import gaussian_noise, psd_sqrt
 
 
 def normalise_log_weights(log_w: np.ndarray) -> np.ndarray:
@@ -91,7 +79,7 @@ def sir_step(
 
 
 @dataclass(frozen=True)
-class ParticleFilter:
+class ParticleFilter(Optimiser):
     """SIR particle filter used as an optimiser (Alg. 4).
 
     Parameters
@@ -117,27 +105,11 @@ class ParticleFilter:
             raise InputError("must be in [0, 1]", field="threshold")
         get_scheme(self.resampling)
 
-    def run(
-        self,
-        energy: Energy,
-        x0: np.ndarray,
-        P0: np.ndarray,
-        *,
-        budget: int,
-        bounds: Bounds | None = None,
-        rng: np.random.Generator | int | None = None,
-        perturbation: Perturbation | None = None,
-        particles: np.ndarray | None = None,
-        weights: np.ndarray | None = None,
-    ) -> OptimiseResult:
-        """Minimise ``energy`` (see :mod:`pipeline.optimise.base` for the interface)."""
-        x0, P0 = check_problem(x0, P0, bounds)
-        rng = as_rng(rng)
-        pert = perturbation or AdditivePerturbation()
+    def _run(self, p: Problem) -> OptimiseResult:
+        counter, rng, pert, bounds = p.counter, p.rng, p.perturbation, p.bounds
         n = int(self.n_particles)
-        counter = EnergyCounter(energy, x0.size, budget)
-        factor = psd_sqrt(P0)
-        x = starting_particles(x0, P0, n, rng, pert, bounds, particles, weights)
+        factor = psd_sqrt(p.P0)
+        x = p.start(n)
         w = np.full(n, 1.0 / n)
         n_resampled = 0
         while True:
@@ -150,4 +122,4 @@ class ParticleFilter:
                                        resampling=self.resampling)
             n_resampled += int(resampled)
             x = enforce(pert.perturb(x, gaussian_noise(rng, factor, n), rng), bounds)  # Alg. 4, step 1
-        return make_result(counter, x0, x, w, P0, self.name, {"n_resampled": n_resampled})
+        return p.result(x, w, p.P0, self.name, {"n_resampled": n_resampled})

@@ -29,23 +29,12 @@ from typing import ClassVar
 import numpy as np
 
 from pipeline.errors import InputError
-from pipeline.optimise.base import (
-    AdditivePerturbation,
-    Bounds,
-    Energy,
-    EnergyCounter,
-    OptimiseResult,
-    Perturbation,
-    check_problem,
-    enforce,
-    make_result,
-    starting_particles,
-)
-from pipeline.validate import as_rng
+from pipeline.optimise.base import Optimiser, OptimiseResult, Problem
+from pipeline.optimise.bounds import enforce
 
 
 @dataclass(frozen=True)
-class ParticleSwarm:
+class ParticleSwarm(Optimiser):
     """Particle swarm optimisation, Alg. 6.
 
     Parameters
@@ -73,33 +62,17 @@ class ParticleSwarm:
             if not (getattr(self, name) >= 0):
                 raise InputError("must be non-negative", field=name)
 
-    def run(
-        self,
-        energy: Energy,
-        x0: np.ndarray,
-        P0: np.ndarray,
-        *,
-        budget: int,
-        bounds: Bounds | None = None,
-        rng: np.random.Generator | int | None = None,
-        perturbation: Perturbation | None = None,
-        particles: np.ndarray | None = None,
-        weights: np.ndarray | None = None,
-    ) -> OptimiseResult:
-        """Minimise ``energy`` (see :mod:`pipeline.optimise.base` for the interface)."""
-        x0, P0 = check_problem(x0, P0, bounds)
-        rng = as_rng(rng)
-        pert = perturbation or AdditivePerturbation()
-        n, d = int(self.n_particles), x0.size
-        counter = EnergyCounter(energy, d, budget)
-        n_iter = -(-int(budget) // n)
+    def _run(self, p: Problem) -> OptimiseResult:
+        counter, rng, pert, bounds, x0, P0 = p.counter, p.rng, p.perturbation, p.bounds, p.x0, p.P0
+        n, d = int(self.n_particles), p.dim
+        n_iter = -(-counter.budget // n)
         w_sched = np.atleast_1d(np.asarray(self.inertia, dtype=np.float64))
         inertia = np.linspace(w_sched[0], w_sched[-1], n_iter)
         vmax = 4.0 * np.sqrt(np.maximum(np.diag(P0), 0.0))
         if bounds is not None:
             finite = np.isfinite(bounds.width)
             vmax = np.where(finite, 0.5 * np.where(finite, bounds.width, 0.0), vmax)
-        x = starting_particles(x0, P0, n, rng, pert, bounds, particles, weights)
+        x = p.start(n)
         v = np.zeros((n, d))
         pbest = x.copy()
         pbest_e = np.full(n, np.inf)
@@ -119,5 +92,4 @@ class ParticleSwarm:
             x_new = enforce(moved, bounds)
             v = np.where(x_new != moved, -v, v)  # reflected at a limit: bounce
             x = x_new
-        return make_result(counter, x0, pbest, np.full(n, 1.0 / n), P0, self.name,
-                           {"n_iterations": it + 1})
+        return p.result(pbest, np.full(n, 1.0 / n), P0, self.name, {"n_iterations": it + 1})

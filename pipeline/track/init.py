@@ -42,9 +42,7 @@ from pipeline.body.skeleton import load_skeleton
 from pipeline.camera.model import triangulate
 from pipeline.errors import InputError
 from pipeline.observe.likelihood import FrameObservations, Scene, make_likelihood
-from pipeline.optimise.base import Bounds
-from pipeline.optimise.cma_annealing import CMAAnnealing
-from pipeline.optimise.cmaes import CMAES
+from pipeline.optimise import CMAES, Bounds, CMAAnnealing
 from pipeline.progress import Progress, report
 from pipeline.render.scene import project_vertices
 from pipeline.track.observations import ObservationConfig, Observer

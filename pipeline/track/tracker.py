@@ -6,7 +6,7 @@ Per frame ``t``:
    deviations form the base perturbation covariance ``P_0`` (``constant_velocity`` additionally shifts
    the carried particles by the last frame-to-frame change).
 2. **Update** by an optimiser over the image likelihood of the frame, ``particles x layers``
-   evaluations, joint limits enforced by reflection (pipeline/optimise/base.py): CMA-ES (Alg. 8,
+   evaluations, joint limits enforced by reflection (pipeline/optimise/bounds.py): CMA-ES (Alg. 8,
    the default: a population of ``popsize`` for ``particles x layers / popsize`` generations,
    restarted every frame from the last estimate with the blended covariance), the annealed particle
    filter (Alg. 5) or CMA-Annealing (Alg. 9). The likelihood follows the annealing layer (relaxation
@@ -44,10 +44,15 @@ from pipeline.body.loader import Body
 from pipeline.errors import InputError
 from pipeline.io.atomic import atomic_save
 from pipeline.observe.likelihood import Likelihood, Scene, WeightedSum, make_likelihood
-from pipeline.optimise.annealing import AnnealedParticleFilter
-from pipeline.optimise.base import Bounds, SequentialOptimiser, TangentPerturbation, TrackingState
-from pipeline.optimise.cma_annealing import CMAAnnealing
-from pipeline.optimise.cmaes import CMAES
+from pipeline.optimise import (
+    METHODS,
+    TRACKER_METHODS,
+    Bounds,
+    Optimiser,
+    SequentialOptimiser,
+    TangentPerturbation,
+    TrackingState,
+)
 from pipeline.progress import Progress, report
 from pipeline.track.observations import Observer
 
@@ -66,7 +71,7 @@ LIKELIHOOD_TERMS: dict[str, tuple[str, float]] = {
     "compressive": ("compressive", 1.0),
 }
 COLOUR_TERMS = {"colour", "ciede2000", "mi", "compressive"}
-OPTIMISERS = ("cmaes", "cma_annealing", "apf")
+OPTIMISERS = TRACKER_METHODS  # the registry's tracker methods (pipeline.optimise.METHODS)
 
 # Random-walk standard deviation per DOF group at 30 fps (scaled by fps ratio and noise_scale).
 SIGMA_30FPS = {
@@ -114,8 +119,10 @@ class TrackConfig:
     particles : particles per layer.
     layers : annealing layers per frame (evaluations per frame = particles x layers).
     likelihoods : names from :data:`LIKELIHOOD_TERMS`, summed with their weights.
-    optimiser : ``"cmaes"`` (Alg. 8), ``"cma_annealing"`` (Alg. 9) or ``"apf"`` (Alg. 5).
-    popsize : CMA-ES population per generation (``cmaes`` only; the budget stays particles x layers).
+    optimiser : a name of :data:`OPTIMISERS`: ``"cmaes"`` (Alg. 8), ``"cma_annealing"`` (Alg. 9) or
+        ``"apf"`` (Alg. 5).
+    popsize : CMA-ES population per generation (``cmaes``, and any method whose population is a
+        ``popsize``; the budget stays particles x layers).
     temporal : ``"random_walk"`` or ``"constant_velocity"``.
     noise_scale : multiplies the random-walk standard deviations.
     beta : across-frame covariance blend of Alg. 9, ``P_{0,t} = beta P_{0,t-1} + (1 - beta) P_0``.
@@ -301,13 +308,12 @@ class Tracker:
         self.model_colours = model_colours
         self.faces = np.ascontiguousarray(body.mesh.faces)
 
-    def _optimiser(self):
-        n = self.config.particles
-        if self.config.optimiser == "apf":
-            return AnnealedParticleFilter(n_particles=n, alpha=0.5)
-        if self.config.optimiser == "cmaes":
-            return CMAES(popsize=self.config.cmaes_popsize)
-        return CMAAnnealing(n_particles=n)
+    def _optimiser(self) -> Optimiser:
+        """The configured method from the registry, its other parameters at their defaults: a
+        generation of ``cmaes_popsize`` samples, or ``particles`` particles per layer."""
+        method = METHODS[self.config.optimiser]
+        cfg = self.config
+        return method.make(cfg.cmaes_popsize if method.population == "popsize" else cfg.particles)
 
     def likelihood(self, frame: int) -> Likelihood:
         """The combined likelihood of one frame."""
