@@ -26,7 +26,7 @@ Per layer ``m = 0 .. M - 1`` (Alg. 9), with particles ``x_i``, the learnt covari
    bounds rule.
 
 The last layer only evaluates and weights. ``OptimiseResult.covariance`` is the last learnt
-``P_m`` (scale-free), which :class:`pipeline.optimise.base.SequentialOptimiser` blends across frames:
+``P_m`` (scale-free), which :class:`pipeline.optimise.sequential.SequentialOptimiser` blends across frames:
 ``P_{0,t} = beta P_{0,t-1} + (1 - beta) P_0``.
 
 Choices where the thesis text is not at hand

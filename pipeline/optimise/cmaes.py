@@ -146,7 +146,8 @@ class CMAESState:
 
 @dataclass(frozen=True)
 class CMAES(Optimiser):
-    """CMA-ES (Alg. 8) behind the common interface.
+    """CMA-ES (Alg. 8) behind the common interface; carried ``particles`` are not used (every run
+    starts its mean at ``x0`` with the search covariance ``P0``).
 
     Parameters
     ----------
