@@ -188,4 +188,4 @@ class CMAES(Optimiser):
         if w.sum() <= 0:
             w[:] = 1.0
         return p.result(x, w, state.sigma**2 * state.C, self.name,
-                           {"sigma": state.sigma, "mean": state.mean.copy(), "generations": state.generation})
+                        {"sigma": state.sigma, "mean": state.mean.copy(), "generations": state.generation})

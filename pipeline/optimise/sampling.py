@@ -38,14 +38,6 @@ def gaussian_noise(rng: np.random.Generator, factor: np.ndarray, n: int) -> np.n
     return rng.standard_normal((n, factor.shape[0])) @ factor.T
 
 
-def check_particles(particles: object, dim: int) -> np.ndarray:
-    """Validate carried particles: (N, D) finite float64."""
-    p = as_array(particles, "particles")
-    if p.ndim != 2 or p.shape[1] != dim or p.shape[0] < 1:
-        raise InputError(f"expected shape (N, {dim}), got {p.shape}", field="particles")
-    return p
-
-
 def starting_particles(
     x0: np.ndarray,
     P0: np.ndarray,
@@ -68,7 +60,9 @@ def starting_particles(
         noise = gaussian_noise(rng, psd_sqrt(P0), n)
         noise[0] = 0.0
         return enforce(perturbation.perturb(base, noise, rng), bounds)
-    p = check_particles(particles, x0.size)
+    p = as_array(particles, "particles")  # carried particles: (N, D) finite float64
+    if p.ndim != 2 or p.shape[1] != x0.size or p.shape[0] < 1:
+        raise InputError(f"expected shape (N, {x0.size}), got {p.shape}", field="particles")
     w = np.full(len(p), 1.0 / len(p)) if weights is None else np.asarray(weights, dtype=np.float64)
     if w.shape != (len(p),):
         raise InputError(f"expected shape ({len(p)},), got {w.shape}", field="weights")
