@@ -29,8 +29,8 @@ from pipeline.cli import main as mocap  # noqa: E402
 from pipeline.evaluate.metrics import mpjpe  # noqa: E402
 from pipeline.io.joints_csv import read_joints_csv  # noqa: E402
 from pipeline.io.motion import parse_frame_range  # noqa: E402
+from pipeline.observe.observations import ObservationConfig, Observer  # noqa: E402
 from pipeline.texture.model_colours import model_colours_lab  # noqa: E402
-from pipeline.track.observations import ObservationConfig, Observer  # noqa: E402
 from pipeline.track.run import open_session  # noqa: E402
 from pipeline.track.tracker import TrackConfig, Tracker  # noqa: E402
 

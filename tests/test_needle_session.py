@@ -56,7 +56,7 @@ def test_fit_from_the_session_observations_saves_a_needle_subject(fitted, sessio
 def _true_masks(session: Path):
     import cv2
 
-    from pipeline.track.observations import tracking_size
+    from pipeline.observe.observations import tracking_size
 
     for cam in ("cam_0", "cam_1", "cam_2", "cam_3"):
         m = cv2.imread(str(session / "gt" / "masks" / cam / "000000.png"), cv2.IMREAD_GRAYSCALE)

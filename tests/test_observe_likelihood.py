@@ -11,7 +11,9 @@ import pytest
 from pipeline.errors import InputError
 from pipeline.observe import likelihood as L
 from pipeline.observe import synthetic as S
+from pipeline.observe.observations import FrameObservations
 from pipeline.observe.sweep import standard_offsets, sweep_dof
+from pipeline.render.scene import Scene
 
 SIZE = (80, 60)
 
@@ -20,15 +22,15 @@ SIZE = (80, 60)
 def frame():
     v, f = S.ellipsoid_mesh((0.3, 0.15, 0.5))
     cams = S.ring_cameras(4, SIZE, fov=40.0)
-    scene = L.Scene(S.rigid_body(v), cams, f, S.vertex_colours_lab(v))
+    scene = Scene(S.rigid_body(v), cams, f, S.vertex_colours_lab(v))
     true = np.array([0.02, -0.03, 0.01, 0.2, 0.1, -0.1])
     return scene, S.observe(scene, true), true
 
 
 def _all(scene, obs):
     return {
-        "silhouette": L.SilhouetteXOR(obs, scene),
-        "relaxed": L.RelaxedSilhouette(obs, scene),
+        "xor": L.SilhouetteXOR(obs, scene),
+        "silhouette": L.RelaxedSilhouette(obs, scene),
         "colour": L.ColourLab(obs, scene),
         "ciede2000": L.ColourDeltaE(obs, scene, n_samples=800),
         "mi": L.MutualInformationLikelihood(obs, scene),
@@ -45,7 +47,7 @@ def test_energies_batched_and_zero_at_truth(frame):
         e = lik(poses)
         assert e.shape == (2,), name
         assert e[0] < e[1], name
-    for name in ("silhouette", "colour", "ciede2000", "compressive"):
+    for name in ("xor", "colour", "ciede2000", "compressive"):
         assert liks[name](true)[0] == pytest.approx(0.0, abs=1e-5), name
 
 
@@ -109,13 +111,13 @@ def test_fused_xor_matches_full_render(frame):
 def test_bad_inputs(frame):
     scene, obs, _ = frame
     with pytest.raises(InputError, match="lab"):
-        L.ColourLab(L.FrameObservations(masks=obs.masks), scene)
+        L.ColourLab(FrameObservations(masks=obs.masks), scene)
     with pytest.raises(InputError, match="poses"):
         L.SilhouetteXOR(obs, scene)(np.full((2, 6), np.nan))
     with pytest.raises(InputError, match="likelihood"):
         L.make_likelihood("chamfer2", obs, scene)
     with pytest.raises(InputError, match="masks"):
-        L.FrameObservations(masks=np.zeros(5))
+        FrameObservations(masks=np.zeros(5))
 
 
 def test_observations_from_images_recover_silhouettes(frame):
@@ -124,7 +126,7 @@ def test_observations_from_images_recover_silhouettes(frame):
     scene, obs, true = frame
     imgs = [lab_to_rgb(im) for im in obs.lab]
     bgs = [lab_to_rgb(bg) for bg in obs.background_lab]
-    got = L.FrameObservations.from_images(imgs, bgs, smooth_radius=1.0)
+    got = FrameObservations.from_images(imgs, bgs, smooth_radius=1.0)
     inter = (got.masks & obs.masks).sum()
     union = (got.masks | obs.masks).sum()
     assert inter / union > 0.95
@@ -137,7 +139,7 @@ def test_observations_from_images_recover_silhouettes(frame):
     assert np.all(np.diff(a) > 0) and np.all(np.diff(b) > 0)
     assert np.abs(a - b).max() < 0.1
     with pytest.raises(InputError, match="backgrounds"):
-        L.FrameObservations.from_images(imgs, bgs[:2])
+        FrameObservations.from_images(imgs, bgs[:2])
 
 
 def test_reweighted_best(frame):
@@ -176,7 +178,7 @@ def test_colours_at_pixels_match_full_colour_render(frame):
 
 def test_make_likelihood_layers(frame):
     scene, obs, _ = frame
-    rel = L.make_likelihood("relaxed", obs, scene, layers=4)
+    rel = L.make_likelihood("silhouette", obs, scene, layers=4)
     assert rel.schedule.layers == 4
     rel.set_layer(3)
     assert rel.m == 0.0
@@ -185,4 +187,4 @@ def test_make_likelihood_layers(frame):
     assert comp.schedule.level(3) == 3 and isinstance(comp.phi, L.cs.SparseSignMeasurement)
     assert L.make_likelihood("gradual", obs, scene, layers=4).config.layers == 4
     with pytest.raises(InputError, match="layers"):
-        L.make_likelihood("relaxed", obs, scene, layers=0)
+        L.make_likelihood("silhouette", obs, scene, layers=0)

@@ -31,8 +31,8 @@ def body_frame(body_scene):
     # fresh likelihoods per test: gradual sampling keeps state (block statistics, subdivisions)
     scene, obs, true = body_scene
     liks = {
-        "silhouette": L.SilhouetteXOR(obs, scene),
-        "relaxed": L.RelaxedSilhouette(obs, scene),
+        "xor": L.SilhouetteXOR(obs, scene),
+        "silhouette": L.RelaxedSilhouette(obs, scene),
         "colour": L.ColourLab(obs, scene),
         "ciede2000": L.ColourDeltaE(obs, scene, n_samples=1500),
         "mi": L.MutualInformationLikelihood(obs, scene),
@@ -52,7 +52,7 @@ def _check(liks, true, dofs, steps, layer, tolerance_steps):
         step = off[1] - off[0]
         for name, lik in liks.items():
             r = sweep_dof(lik, true, d, off)
-            if name in ("relaxed", "gradual") and layer == 0:
+            if name in ("silhouette", "gradual") and layer == 0:
                 tol = 2
             else:
                 tol = tolerance_steps

@@ -165,8 +165,8 @@ def test_apparent_height_of_a_jump(tmp_path):
     # the apparent height is within a few centimetres of it
     import json
 
+    from pipeline.observe.observations import ObservationConfig, Observer
     from pipeline.track.init import HEIGHT_OFFSET, apparent_height, silhouette_centre, silhouette_edge_height
-    from pipeline.track.observations import ObservationConfig, Observer
     from pipeline.track.run import open_session
 
     config = SynthConfig(frames=21, start=390, rig=RingRig(size=(320, 240)), seed=3)

@@ -48,8 +48,8 @@ def _parse_size(text: str) -> tuple[int, int]:
 
 def build_frame(size: tuple[int, int], views: int, mesh: str = "auto"):
     """A synthetic frame: ``(scene, observations, true_pose, mesh_name, n_triangles)``."""
-    from pipeline.observe import likelihood as L
     from pipeline.observe import synthetic as S
+    from pipeline.render.scene import Scene
 
     scene = None
     name = "ellipsoid"
@@ -62,7 +62,7 @@ def build_frame(size: tuple[int, int], views: int, mesh: str = "auto"):
                 raise
     if scene is None:
         v, f = S.ellipsoid_mesh((0.3, 0.18, 0.85), n_lat=36, n_lon=36)
-        scene = L.Scene(S.rigid_body(v), S.ring_cameras(views, size), f, S.vertex_colours_lab(v))
+        scene = Scene(S.rigid_body(v), S.ring_cameras(views, size), f, S.vertex_colours_lab(v))
         true = np.array([0.02, -0.03, 0.01, 0.2, 0.1, -0.1])
     obs = S.observe(scene, true, noise=1.0)
     return scene, obs, true, name, int(len(scene.faces))

@@ -65,7 +65,7 @@ from pipeline.camera.model import Camera
 from pipeline.errors import InputError
 from pipeline.progress import Progress, report
 from pipeline.render.raster import render_labels, render_silhouette
-from pipeline.render.scene import project_vertices
+from pipeline.render.scene import Projector, project_vertices
 
 log = logging.getLogger(__name__)
 
@@ -260,27 +260,6 @@ def _crop(img: np.ndarray, corner: np.ndarray, size: tuple[int, int]) -> np.ndar
     return out
 
 
-class _Projector:
-    """Fast projection of a few vertices into every view (distortion-free cameras: one 3x4 product
-    per view; otherwise :func:`pipeline.render.scene.project_vertices`)."""
-
-    def __init__(self, cameras: Sequence[Camera]) -> None:
-        self.cameras = list(cameras)
-        self.plain = not any(c.is_distorted for c in self.cameras)
-        self.M = [c.K @ c.R for c in self.cameras]
-        self.m = [c.K @ c.t for c in self.cameras]
-
-    def __call__(self, verts: np.ndarray) -> np.ndarray:
-        if not self.plain:
-            return project_vertices(verts, self.cameras)
-        out = np.empty((len(self.M), verts.shape[0], 3))
-        for v, (M, m) in enumerate(zip(self.M, self.m, strict=True)):
-            h = verts @ M.T + m
-            out[v, :, 2] = h[:, 2]
-            out[v, :, :2] = h[:, :2] / h[:, 2:3]
-        return out
-
-
 def _serial(fn):
     """Decorator: run ``fn`` under :func:`_serial_numba`."""
 
@@ -339,7 +318,7 @@ def segment_energy(
     k: int,
     obs: np.ndarray,
     config: NeedleFitConfig,
-    projector: _Projector | None = None,
+    projector: Projector | None = None,
 ) -> tuple[Callable[[np.ndarray], float], list[int]]:
     """The discrete energy eq. 4.3.1 of segment ``k``'s needles, the others fixed at ``lengths``.
 
@@ -353,7 +332,7 @@ def segment_energy(
     """
     layout = posed.layout
     cameras = posed.cameras
-    projector = projector or _Projector(cameras)
+    projector = projector or Projector(cameras)
     W, H = posed.size
     L = lengths
     sl = layout.segment_slices[k]
@@ -457,7 +436,7 @@ def fit_discrete(
     t0, c0 = time.perf_counter(), time.process_time()
     seg_ids = _segment_ids(layout, segments)
     W, H = posed.size
-    projector = _Projector(cameras)
+    projector = Projector(cameras)
     total = config.rounds * len(seg_ids)
     done = 0
     for _ in range(config.rounds):
@@ -505,7 +484,7 @@ class _DiskContours:
         q = oc - np.sum(oc * n, axis=-1, keepdims=True) * n  # o' - c, (V, n, 3)
         self.D = np.linalg.norm(q, axis=-1)
         self.phi = np.arctan2(np.sum(q * self.w, axis=-1), np.sum(q * self.u, axis=-1))
-        self.proj = _Projector(posed.cameras)
+        self.proj = Projector(posed.cameras)
         self.centres_px = self.proj(self.c)[..., :2]
 
     def __call__(self, r: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -518,12 +497,8 @@ class _DiskContours:
         )
         V, n = th.shape[:2]
         px = np.empty((V, n, 2, 2))
-        for v, (M, m) in enumerate(zip(self.proj.M, self.proj.m, strict=True)):
-            if self.proj.plain:
-                h = pts[v] @ M.T + m
-                px[v] = h[..., :2] / h[..., 2:3]
-            else:
-                px[v] = self.proj.cameras[v].project(pts[v])
+        for v, cam in enumerate(self.proj.cameras):
+            px[v] = cam.project(pts[v])
         px[count < 2] = np.nan
         return px, self.centres_px, count
 
@@ -731,7 +706,7 @@ def fit_needle_subject(
     Parameters
     ----------
     session : a SESSION folder, an open :class:`pipeline.io.session.Session` or a
-        :class:`pipeline.track.observations.Observer`; its frame ``frame`` is observed at tracking
+        :class:`pipeline.observe.observations.Observer`; its frame ``frame`` is observed at tracking
         resolution (``long_side``, or the Observer's) by background subtraction, unless ``masks`` and
         ``cameras`` are given.
     frame : the frame index.
@@ -754,7 +729,7 @@ def fit_needle_subject(
     sk = skeleton or load_skeleton()
     pose = sk.check_poses(pose, "pose")[0]
     if masks is None or cameras is None:
-        from pipeline.track.observations import ObservationConfig, Observer
+        from pipeline.observe.observations import ObservationConfig, Observer
         from pipeline.track.run import open_session
 
         if hasattr(session, "observe") and hasattr(session, "cameras"):

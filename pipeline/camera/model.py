@@ -35,6 +35,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cv2
+import numba as nb
 import numpy as np
 
 from pipeline.errors import InputError
@@ -293,17 +294,21 @@ class Camera:
         return self.project_with_depth(points)[0]
 
     def project_with_depth(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Like :meth:`project`, also returning the camera-frame depth Z (..., ), metres (> 0 in front)."""
-        if self.is_distorted:
+        """Like :meth:`project`, also returning the camera-frame depth Z (..., ), metres (> 0 in front).
+
+        Pinhole cameras (with or without distortion) go through :func:`project_points`, the one
+        projection every renderer and likelihood uses; fisheye cameras through their own model.
+        """
+        if self.fisheye:
             cam = self.world_to_camera(points)
             return self.camera_points_to_pixels(cam), cam[..., 2]
-        # fast path without distortion: homogeneous pixels h = (K R) x + K t, with h_z = Z
         points = np.asarray(points, dtype=np.float64)
         check_trailing_shape(points, "points", (3,))
-        h = points.reshape(-1, 3) @ (self.K @ self.R).T + self.K @ self.t
-        with np.errstate(divide="ignore", invalid="ignore"):
-            pixels = h[:, :2] / h[:, 2:3]
-        return pixels.reshape(points.shape[:-1] + (2,)), h[:, 2].reshape(points.shape[:-1])
+        # one point per row of the kernel's batch axis, so its parallel loop spreads over the points
+        screen = project_points(points.reshape(-1, 1, 3), self.K[None], self.R[None], self.t[None],
+                                self.dist[None])
+        screen = screen.reshape(points.shape[:-1] + (3,))
+        return np.ascontiguousarray(screen[..., :2]), np.ascontiguousarray(screen[..., 2])
 
     def camera_points_to_pixels(self, cam: np.ndarray) -> np.ndarray:
         """(..., 3) camera-frame points -> (..., 2) pixels (distortion and K applied)."""
@@ -407,6 +412,60 @@ def rodrigues_to_matrix(rvec: np.ndarray) -> np.ndarray:
 def matrix_to_rodrigues(R: np.ndarray) -> np.ndarray:
     """(3, 3) rotation matrix -> (3,) Rodrigues vector, angle in [0, pi] (via cv2.Rodrigues)."""
     return cv2.Rodrigues(np.asarray(R, dtype=np.float64))[0].reshape(3)
+
+
+def project_points(
+    points: np.ndarray, K: np.ndarray, R: np.ndarray, t: np.ndarray, dist: np.ndarray
+) -> np.ndarray:
+    """Project world points into ``C`` pinhole cameras (the one projection of the pipeline, thesis A.1).
+
+    Parameters
+    ----------
+    points : (N, V, 3) float, world coordinates, metres (e.g. N posed meshes of V vertices).
+    K : (C, 3, 3) intrinsic matrices (skew allowed); R : (C, 3, 3) world -> camera rotations;
+    t : (C, 3) translations, metres; dist : (C, 5) ``[k1, k2, p1, p2, k3]`` (all zero: none).
+
+    Returns
+    -------
+    (N, C, V, 3) float64: pixel u, pixel v and the camera-frame depth Z, metres. Points on the
+    camera plane give inf / nan; points behind keep their negative Z (the rasteriser culls them).
+
+    The conventions of the module docstring, written out per coordinate in a compiled loop
+    (``X = R00 x + R01 y + R02 z + t0``, ``x' = X / Z``, Brown-Conrady on ``(x', y')`` as
+    :func:`distort_normalised`, then ``u = fx x_d + s y_d + cx``). Fisheye cameras are not handled
+    here (:meth:`Camera.project_with_depth`). The readable reference is :func:`project_reference`.
+    """
+    pts = np.ascontiguousarray(points, dtype=np.float64)
+    out = np.empty((pts.shape[0], R.shape[0], pts.shape[1], 3))
+    R, t, K, dist = (np.ascontiguousarray(a, dtype=np.float64) for a in (R, t, K, dist))
+    _project_kernel(pts, R, t, K, dist, out)
+    return out
+
+
+@nb.njit(cache=True, parallel=True, error_model="numpy")
+def _project_kernel(points, R, t, K, dist, out):  # pragma: no cover - numba
+    n, nv = points.shape[0], points.shape[1]
+    for i in nb.prange(n):
+        for c in range(R.shape[0]):
+            k1, k2, p1, p2, k3 = dist[c, 0], dist[c, 1], dist[c, 2], dist[c, 3], dist[c, 4]
+            distorted = k1 != 0.0 or k2 != 0.0 or p1 != 0.0 or p2 != 0.0 or k3 != 0.0
+            for j in range(nv):
+                x, y, z = points[i, j, 0], points[i, j, 1], points[i, j, 2]
+                cx = R[c, 0, 0] * x + R[c, 0, 1] * y + R[c, 0, 2] * z + t[c, 0]
+                cy = R[c, 1, 0] * x + R[c, 1, 1] * y + R[c, 1, 2] * z + t[c, 1]
+                cz = R[c, 2, 0] * x + R[c, 2, 1] * y + R[c, 2, 2] * z + t[c, 2]
+                u = cx / cz
+                v = cy / cz
+                if distorted:  # distort_normalised, term by term
+                    r2 = u * u + v * v
+                    radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+                    uv2 = 2.0 * u * v
+                    ud = u * radial + p1 * uv2 + p2 * (r2 + 2.0 * u * u)
+                    v = v * radial + p1 * (r2 + 2.0 * v * v) + p2 * uv2
+                    u = ud
+                out[i, c, j, 0] = K[c, 0, 0] * u + K[c, 0, 1] * v + K[c, 0, 2]
+                out[i, c, j, 1] = K[c, 1, 1] * v + K[c, 1, 2]
+                out[i, c, j, 2] = cz
 
 
 def distort_normalised(xy: np.ndarray, dist: np.ndarray) -> np.ndarray:

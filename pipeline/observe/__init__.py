@@ -5,9 +5,17 @@
   energy (eq. 6.1.1) and its per-layer relaxation schedule.
 - :mod:`~pipeline.observe.silhouette`: background subtraction in Lab with shadow tolerance,
   clean-up, outward-then-inward smoothing (fig. 6.2).
+- :mod:`~pipeline.observe.observations`: the observations of a frame (``FrameObservations``), the
+  one silhouette recipe (``silhouettes``) and a session's frames at tracking resolution
+  (``Observer``).
 - :mod:`~pipeline.observe.mi`: Parzen-window mutual information, energy eq. 6.3.2.
 - :mod:`~pipeline.observe.gradual`: gradual sampling (Alg. 12, eqs. 6.4.1-6.4.2).
 - :mod:`~pipeline.observe.compressive`: Haar wavelets, K-sparse, measurements (7.3).
-- :mod:`~pipeline.observe.likelihood`: batched energies ``E(poses (N, D)) -> (N,)`` over views.
+- :mod:`~pipeline.observe.likelihood`: batched energies ``E(poses (N, D)) -> (N,)`` over views and
+  ``LIKELIHOODS``, the one table of their names (``silhouette`` = relaxed eq. 6.1.1, ``xor``,
+  ``colour``, ``ciede2000``, ``mi``, ``gradual``, ``compressive``), built by ``make_likelihood``.
 - :mod:`~pipeline.observe.synthetic`, :mod:`~pipeline.observe.sweep`: known-answer frames, sweeps.
+
+The likelihoods render through :class:`pipeline.render.scene.Scene`; projection is
+:func:`pipeline.camera.model.project_points`.
 """

@@ -1,330 +1,60 @@
 """Batched image likelihoods ``E(poses (N, D)) -> (N,)`` over the views of one frame (thesis 6-7).
 
-Each likelihood owns the observations of one frame (:class:`FrameObservations`: per view the
-silhouette, its distance maps, the CIELab image and the background) and a :class:`Scene` that turns
-poses into screen-space vertices of the body mesh for every view. Energies are averaged over views;
-lower is better. Cheap measures (silhouette XOR, distance-map sums, L2 in Lab) use the fused
-render-and-score kernels of :mod:`pipeline.render.fused` (no image is written); the others render
-model images (:func:`pipeline.render.raster.render_colour`) and restrict the expensive part to a
-support region or a pixel sample set (DESIGN.md section 10).
+Each likelihood reads the observations of one frame
+(:class:`~pipeline.observe.observations.FrameObservations`: per view the silhouette, its distance
+maps, the CIELab image and the background) and renders through a
+:class:`~pipeline.render.scene.Scene` that turns poses into screen-space vertices of the body mesh
+for every view. Energies are averaged over views; lower is better. Cheap measures (silhouette XOR,
+distance-map sums, L2 in Lab) use the fused render-and-score kernels of :mod:`pipeline.render.fused`
+(no image is written); the others render model images (:func:`pipeline.render.raster.render_colour`)
+and restrict the expensive part to a support region or a pixel sample set (DESIGN.md section 10).
 
 Layer awareness: :meth:`Likelihood.set_layer` moves the relaxation width (6.1), the gradual-sampling
 sets and blur (6.4) and the compressive sparsity (7.3) to annealing layer ``m``.
 
-Energies (per view ``v``, then the mean over views):
+Energies (per view ``v``, then the mean over views), by their names in :data:`LIKELIHOODS` (the
+names of ``mocap track --likelihood``):
 
-- ``silhouette``  :class:`SilhouetteXOR`: ``|x xor y| / |y|`` (model ``x``, observation ``y``);
-- ``relaxed``     :class:`RelaxedSilhouette`: eq. 6.1.1, ``1/Nv sum_{p in x} D_s(p) +
+- ``silhouette``  :class:`RelaxedSilhouette`: eq. 6.1.1, ``1/Nv sum_{p in x} D_s(p) +
   alpha D_c(rel(y, m), x)`` (see :func:`pipeline.observe.distance.relaxed_silhouette_energy`);
+- ``xor``         :class:`SilhouetteXOR`: ``|x xor y| / |y|`` (model ``x``, observation ``y``);
 - ``colour``      :class:`ColourLab`: mean squared Lab difference between the model drawn over the
   background and the observed image (the L2-in-Lab baseline, 6.2.1);
-- ``ciede2000`` / ``cie94`` :class:`ColourDeltaE`: mean colour difference at sampled pixels;
+- ``ciede2000``   :class:`ColourDeltaE`: mean colour difference at sampled pixels (or CIE94);
 - ``mi``          :class:`MutualInformationLikelihood`: eq. 6.3.2 on the support pixels;
 - ``gradual``     :class:`GradualSampling`: silhouette XOR (optionally + colour) on the gradual
   sample sets (Alg. 12);
 - ``compressive`` :class:`CompressiveLikelihood`: eq. 7.3.4 with the multilevel schedule 7.3.6;
 - :class:`WeightedSum`: ``sum_i w_i E_i``, sharing one scene;
 - :class:`ReweightedBest`: a cheap energy for all poses, a costly one for the ``k`` best.
-
-A likelihood is wired to the renderer through :class:`Scene`: a callable ``vertices(poses) ->
-(N, V, 3)`` (FK + skinning of the body mesh), the cameras, the faces and per-vertex Lab colours.
-Any other renderer fits by subclassing :class:`Scene` (``screen``, ``silhouettes``,
-``colour_images``).
 """
 
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Sequence
+from dataclasses import dataclass
 
-import numba as nb
 import numpy as np
 
 from pipeline.errors import InputError
 from pipeline.observe import compressive as cs
-from pipeline.observe.colour import ciede2000_mean_fast, delta_e, rgb_to_lab_fast
-from pipeline.observe.distance import RelaxationSchedule, outside_distance, relax
+from pipeline.observe.colour import ciede2000_mean_fast, delta_e
+from pipeline.observe.distance import RelaxationSchedule, relax
 from pipeline.observe.gradual import GradualConfig, GradualSampler, blur
 from pipeline.observe.mi import MIConfig, mi_energy
-from pipeline.observe.silhouette import BackgroundConfig, clean_mask, foreground_lab, smooth_silhouette
+from pipeline.observe.observations import FrameObservations
+from pipeline.render.fused import (
+    colour_target,
+    fused_colour_scores,
+    fused_silhouette_scores,
+    silhouette_target,
+)
+from pipeline.render.raster import render_colour
+from pipeline.render.scene import SENTINEL_L, Scene
 from pipeline.validate import as_rng
 
 log = logging.getLogger(__name__)
-
-_SENTINEL_L = -1000.0  # background L of model renders: marks uncovered pixels
-
-
-# ------------------------------------------------------------------------------------------------
-# observations and scene
-# ------------------------------------------------------------------------------------------------
-
-
-@dataclass
-class FrameObservations:
-    """The observations of one frame, stacked over ``Vw`` views.
-
-    Attributes
-    ----------
-    masks : (Vw, H, W) bool observed silhouettes.
-    lab : (Vw, H, W, 3) float32 observed images in CIELab, or ``None`` (silhouette-only).
-    background_lab : (Vw, H, W, 3) float32 mean backgrounds in CIELab, or ``None``.
-    distance_method : ``"edt"`` (exact, fast) or ``"fmm"`` for the outside distance maps.
-    """
-
-    masks: np.ndarray
-    lab: np.ndarray | None = None
-    background_lab: np.ndarray | None = None
-    distance_method: str = "edt"
-    _dist: np.ndarray | None = field(default=None, repr=False)
-
-    def __post_init__(self) -> None:
-        m = np.asarray(self.masks)
-        if m.ndim == 2:
-            m = m[None]
-        if m.ndim != 3:
-            raise InputError(f"expected (Vw, H, W) masks, got {m.shape}", field="masks")
-        self.masks = m.astype(bool)
-        for name in ("lab", "background_lab"):
-            a = getattr(self, name)
-            if a is None:
-                continue
-            a = np.asarray(a, dtype=np.float32)
-            if a.ndim == 3:
-                a = a[None]
-            if a.shape != self.masks.shape + (3,):
-                raise InputError(f"expected {self.masks.shape + (3,)}, got {a.shape}", field=name)
-            setattr(self, name, np.ascontiguousarray(a))
-
-    @classmethod
-    def from_images(cls, images: Sequence[np.ndarray], backgrounds: Sequence[np.ndarray],
-                    config: BackgroundConfig | None = None, smooth_radius: float = 2.0,
-                    distance_method: str = "edt") -> FrameObservations:
-        """Observations from camera images and clean plates (or temporal medians), one per view.
-
-        ``images``, ``backgrounds``: per view ``(H, W, 3)`` sRGB (uint8 or float in [0, 1]). The
-        silhouettes come from background subtraction in CIELab with the shadow tolerance, clean-up
-        and the outward-then-inward smoothing (6.1); images and backgrounds are kept in Lab.
-        """
-        if len(images) != len(backgrounds) or not len(images):
-            raise InputError(f"{len(images)} images but {len(backgrounds)} backgrounds", field="backgrounds")
-        cfg = config or BackgroundConfig()
-        labs = [rgb_to_lab_fast(np.asarray(im)) for im in images]
-        bgs = [rgb_to_lab_fast(np.asarray(bg)) for bg in backgrounds]
-        masks = []
-        for v, (il, bl) in enumerate(zip(labs, bgs, strict=True)):
-            if il.shape != bl.shape:
-                raise InputError(f"view {v}: image {il.shape} and background {bl.shape} differ",
-                                 field="backgrounds")
-            m = clean_mask(foreground_lab(il, bl, cfg), cfg)
-            masks.append(smooth_silhouette(m, smooth_radius) if smooth_radius > 0 else m)
-        return cls(masks=np.stack(masks), lab=np.stack(labs), background_lab=np.stack(bgs),
-                   distance_method=distance_method)
-
-    @property
-    def n_views(self) -> int:
-        return int(self.masks.shape[0])
-
-    @property
-    def size(self) -> tuple[int, int]:
-        """(width, height)."""
-        return int(self.masks.shape[2]), int(self.masks.shape[1])
-
-    @property
-    def dist_out(self) -> np.ndarray:
-        """(Vw, H, W) float32 outside distance of each observed silhouette (``D_s``), cached."""
-        if self._dist is None:
-            h, w = self.masks.shape[1:]
-            diag = float(np.hypot(h, w))
-            d = np.stack([outside_distance(m, self.distance_method) for m in self.masks])
-            self._dist = np.where(np.isfinite(d), d, diag).astype(np.float32)
-        return self._dist
-
-    def require_colour(self, who: str) -> None:
-        if self.lab is None or self.background_lab is None:
-            raise InputError(f"{who} needs the observed Lab images and backgrounds", field="lab")
-
-    def support(self, margin: float = 0.15) -> list[np.ndarray]:
-        """Per view, flat indices of the observed silhouette's bounding box grown by ``margin``."""
-        h, w = self.masks.shape[1:]
-        out = []
-        for m in self.masks:
-            ys, xs = np.nonzero(m)
-            if len(ys) == 0:
-                out.append(np.arange(h * w))
-                continue
-            my, mx = int(margin * h), int(margin * w)
-            y0, y1 = max(0, ys.min() - my), min(h, ys.max() + 1 + my)
-            x0, x1 = max(0, xs.min() - mx), min(w, xs.max() + 1 + mx)
-            yy, xx = np.mgrid[y0:y1, x0:x1]
-            out.append((yy * w + xx).ravel().astype(np.int64))
-        return out
-
-
-class Scene:
-    """Poses -> screen vertices of the body mesh in every view (the likelihoods' renderer callback).
-
-    Parameters
-    ----------
-    vertices : callable ``(N, D) poses -> (N, V, 3)`` world vertices (metres), e.g. FK + skinning.
-    cameras : sequence of Vw objects with ``project_with_depth(points) -> (pixels, depth)``
-        (:class:`pipeline.camera.model.Camera`) and equal ``size``.
-    faces : (F, 3) int triangles, counter-clockwise seen from outside.
-    colours : (V, 3) per-vertex model colours in CIELab (needed by the colour measures), or ``None``.
-    cull_backfaces : draw front faces only (closed meshes).
-    """
-
-    def __init__(self, vertices: Callable[[np.ndarray], np.ndarray], cameras: Sequence, faces: np.ndarray,
-                 colours: np.ndarray | None = None, cull_backfaces: bool = False) -> None:
-        self.vertices = vertices
-        self.cameras = list(cameras)
-        if not self.cameras:
-            raise InputError("need at least one camera", field="cameras")
-        sizes = {tuple(c.size) for c in self.cameras}
-        if len(sizes) != 1:
-            raise InputError(f"all views must have one image size, got {sorted(sizes)}", field="cameras")
-        self.size = sizes.pop()
-        self.faces = np.ascontiguousarray(np.asarray(faces, dtype=np.int32))
-        self.colours = None if colours is None else np.asarray(colours, dtype=np.float64)
-        self.cull_backfaces = cull_backfaces
-        # distortion-free pinhole cameras project in a compiled loop; others through the camera
-        self._pinhole = None
-        if all(not getattr(c, "fisheye", False) and not np.any(getattr(c, "dist", np.zeros(5)))
-               for c in self.cameras):
-            self._pinhole = (np.stack([np.asarray(c.R, dtype=np.float64) for c in self.cameras]),
-                             np.stack([np.asarray(c.t, dtype=np.float64) for c in self.cameras]),
-                             np.stack([np.asarray(c.K, dtype=np.float64) for c in self.cameras]))
-
-    @property
-    def n_views(self) -> int:
-        return len(self.cameras)
-
-    def screen(self, poses: np.ndarray) -> np.ndarray:
-        """``(N, D)`` poses -> ``(N, Vw, V, 3)`` screen vertices (pixel x, pixel y, depth)."""
-        verts = np.asarray(self.vertices(poses), dtype=np.float64)
-        if verts.ndim == 2:
-            verts = verts[None]
-        if self._pinhole is not None:
-            out = np.empty((verts.shape[0], self.n_views, verts.shape[1], 3))
-            _project_pinhole(np.ascontiguousarray(verts), *self._pinhole, out)
-            return out
-        return self.screen_reference(verts)
-
-    def screen_reference(self, verts: np.ndarray) -> np.ndarray:
-        """``(N, V, 3)`` world vertices -> screen vertices by each camera's own ``project_with_depth``."""
-        out = np.empty((verts.shape[0], self.n_views, verts.shape[1], 3))
-        for v, cam in enumerate(self.cameras):
-            px, z = cam.project_with_depth(verts)
-            out[:, v, :, :2] = px
-            out[:, v, :, 2] = z
-        return out
-
-    def silhouettes(self, screen: np.ndarray) -> np.ndarray:
-        """``(N, Vw, V, 3)`` -> ``(N, Vw, H, W)`` bool model silhouettes."""
-        from pipeline.render.raster import render_silhouette
-
-        return render_silhouette(screen, self.faces, self.size, cull_backfaces=self.cull_backfaces) > 0
-
-    def colours_at(self, screen: np.ndarray, pixels: Sequence[np.ndarray], backgrounds: Sequence[np.ndarray],
-                   chunk: int = 32) -> list[np.ndarray]:
-        """Model colours drawn over the backgrounds, only at each view's pixel set.
-
-        Parameters
-        ----------
-        screen : (N, Vw, V, 3) screen vertices.
-        pixels : per view, (S_v,) int64 flat pixel indices.
-        backgrounds : per view, (S_v, 3) background colours at those pixels.
-
-        Returns
-        -------
-        per view (N, S_v, 3) float64: z-buffer visibility (the rasteriser's, so coverage is exact),
-        then perspective-correct interpolation of the vertex colours at the pixel centres -- no
-        colour image is written. Vertices are snapped to the rasteriser's 1/256 pixel grid, so the
-        colours equal those of :meth:`colour_images` to float32 rounding (tested).
-        """
-        from pipeline.render.raster import render_visibility
-
-        if self.colours is None:
-            raise InputError("the scene has no model colours", field="colours")
-        n, vw = screen.shape[:2]
-        w, _ = self.size
-        cols = np.ascontiguousarray(self.colours, dtype=np.float64)
-        out = [np.empty((n, len(pixels[v]), cols.shape[1])) for v in range(vw)]
-        for a in range(0, n, chunk):
-            sub = screen[a : a + chunk]
-            face_img, _ = render_visibility(sub, self.faces, self.size, cull_backfaces=self.cull_backfaces,
-                                            depth=False)
-            for v in range(vw):
-                fi = np.ascontiguousarray(face_img[:, v].reshape(len(sub), -1))
-                bg = np.ascontiguousarray(backgrounds[v], dtype=np.float64)
-                idx = np.ascontiguousarray(pixels[v], dtype=np.int64)
-                _colours_at_pixels(fi, np.ascontiguousarray(sub[:, v]), self.faces, cols, idx, w, bg,
-                                   out[v][a : a + chunk])
-        return out
-
-    def colour_images(self, screen: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(N, Vw, V, 3)`` -> Lab images ``(N, Vw, H, W, 3)`` float32 and coverage ``(N, Vw, H, W)``."""
-        from pipeline.render.raster import render_colour
-
-        if self.colours is None:
-            raise InputError("the scene has no model colours", field="colours")
-        img = render_colour(screen, self.faces, self.size, self.colours,
-                            background=np.array([_SENTINEL_L, 0.0, 0.0]), cull_backfaces=self.cull_backfaces)
-        return img, img[..., 0] > _SENTINEL_L / 2
-
-
-@nb.njit(cache=True, parallel=True)
-def _project_pinhole(verts, R, t, K, out):  # pragma: no cover - numba
-    n, nv = verts.shape[0], verts.shape[1]
-    for i in nb.prange(n):
-        for c in range(R.shape[0]):
-            for j in range(nv):
-                x, y, z = verts[i, j, 0], verts[i, j, 1], verts[i, j, 2]
-                cx = R[c, 0, 0] * x + R[c, 0, 1] * y + R[c, 0, 2] * z + t[c, 0]
-                cy = R[c, 1, 0] * x + R[c, 1, 1] * y + R[c, 1, 2] * z + t[c, 1]
-                cz = R[c, 2, 0] * x + R[c, 2, 1] * y + R[c, 2, 2] * z + t[c, 2]
-                u = cx / cz
-                v = cy / cz
-                out[i, c, j, 0] = K[c, 0, 0] * u + K[c, 0, 1] * v + K[c, 0, 2]
-                out[i, c, j, 1] = K[c, 1, 1] * v + K[c, 1, 2]
-                out[i, c, j, 2] = cz
-
-
-@nb.njit(cache=True, parallel=True)
-def _colours_at_pixels(face_img, screen, faces, colours, pix, width, bg, out):  # pragma: no cover - numba
-    """Perspective-correct vertex-colour interpolation at pixel centres ``pix`` of visible faces."""
-    n = face_img.shape[0]
-    c = colours.shape[1]
-    for i in nb.prange(n):
-        for s in range(pix.shape[0]):
-            p = pix[s]
-            f = face_img[i, p]
-            if f < 0:
-                for k in range(c):
-                    out[i, s, k] = bg[s, k]
-                continue
-            px = float(p % width)
-            py = float(p // width)
-            i0, i1, i2 = faces[f, 0], faces[f, 1], faces[f, 2]
-            # vertices snapped to the rasteriser's 1/256 pixel grid, as it interpolates
-            x0 = np.floor(screen[i, i0, 0] * 256.0 + 0.5) / 256.0
-            y0 = np.floor(screen[i, i0, 1] * 256.0 + 0.5) / 256.0
-            x1 = np.floor(screen[i, i1, 0] * 256.0 + 0.5) / 256.0
-            y1 = np.floor(screen[i, i1, 1] * 256.0 + 0.5) / 256.0
-            x2 = np.floor(screen[i, i2, 0] * 256.0 + 0.5) / 256.0
-            y2 = np.floor(screen[i, i2, 1] * 256.0 + 0.5) / 256.0
-            z0, z1, z2 = screen[i, i0, 2], screen[i, i1, 2], screen[i, i2, 2]
-            den = (y1 - y2) * (x0 - x2) + (x2 - x1) * (y0 - y2)
-            if den == 0.0:
-                w0 = w1 = 1.0 / 3.0
-            else:
-                w0 = ((y1 - y2) * (px - x2) + (x2 - x1) * (py - y2)) / den
-                w1 = ((y2 - y0) * (px - x2) + (x0 - x2) * (py - y2)) / den
-            w2 = 1.0 - w0 - w1
-            q0, q1, q2 = w0 / z0, w1 / z1, w2 / z2
-            qs = q0 + q1 + q2
-            for k in range(c):
-                out[i, s, k] = (q0 * colours[i0, k] + q1 * colours[i1, k] + q2 * colours[i2, k]) / qs
 
 
 def _poses(poses: np.ndarray) -> np.ndarray:
@@ -374,20 +104,16 @@ class Likelihood:
 class SilhouetteXOR(Likelihood):
     """``|x xor y| / |y|`` per view, fused (no image written); optional sample sets per view."""
 
-    name = "silhouette"
+    name = "xor"
 
     def __init__(self, obs: FrameObservations, scene: Scene, sample_sets: Sequence[np.ndarray] | None = None):
         super().__init__(obs, scene)
         self._target(sample_sets)
 
     def _target(self, sample_sets: Sequence[np.ndarray] | None) -> None:
-        from pipeline.render.fused import silhouette_target
-
         self.target = silhouette_target(self.obs.masks, None, sample_sets)
 
     def energy_from_screen(self, screen: np.ndarray) -> np.ndarray:
-        from pipeline.render.fused import fused_silhouette_scores
-
         r = fused_silhouette_scores(screen, self.scene.faces, target=self.target,
                                     cull_backfaces=self.scene.cull_backfaces)
         return np.mean(r["xor"] / np.maximum(r["obs_area"], 1), axis=1)
@@ -400,7 +126,7 @@ class RelaxedSilhouette(Likelihood):
     ``rel(y, m)``; ``D_c = (sum rel - sum_{x} rel) / sum rel``.
     """
 
-    name = "relaxed"
+    name = "silhouette"
 
     def __init__(self, obs: FrameObservations, scene: Scene, alpha: float = 5.0,
                  schedule: RelaxationSchedule | None = None) -> None:
@@ -410,8 +136,6 @@ class RelaxedSilhouette(Likelihood):
         self.set_layer(0)
 
     def set_layer(self, layer: int) -> None:
-        from pipeline.render.fused import silhouette_target
-
         super().set_layer(layer)
         self.m = self.schedule.m(self.layer)
         d = self.obs.dist_out
@@ -420,8 +144,6 @@ class RelaxedSilhouette(Likelihood):
         self.rel_total = self.relaxed.reshape(self.obs.n_views, -1).sum(1).astype(np.float64)
 
     def energy_from_screen(self, screen: np.ndarray) -> np.ndarray:
-        from pipeline.render.fused import fused_silhouette_scores
-
         r = fused_silhouette_scores(screen, self.scene.faces, target=self.target,
                                     cull_backfaces=self.scene.cull_backfaces)
         area = r["model_area"]
@@ -445,13 +167,9 @@ class ColourLab(Likelihood):
         self._target(sample_sets)
 
     def _target(self, sample_sets: Sequence[np.ndarray] | None) -> None:
-        from pipeline.render.fused import colour_target
-
         self.target = colour_target(self.obs.lab, self.obs.background_lab, sample_sets)
 
     def energy_from_screen(self, screen: np.ndarray) -> np.ndarray:
-        from pipeline.render.fused import fused_colour_scores
-
         r = fused_colour_scores(screen, self.scene.faces, self.scene.colours, target=self.target,
                                 cull_backfaces=self.scene.cull_backfaces)
         return np.mean(r["ssd"] / np.maximum(r["n_pixels"], 1), axis=1)
@@ -574,8 +292,6 @@ class GradualSampling(Likelihood):
         return [(float(x), float(y)) for x, y in c]
 
     def set_layer(self, layer: int) -> None:
-        from pipeline.render.fused import colour_target, silhouette_target
-
         super().set_layer(layer)
         if self._last_screen is not None:
             sub = self._last_screen[: self.n_stat]
@@ -601,8 +317,6 @@ class GradualSampling(Likelihood):
         return float(np.mean([s.fraction for s in self.samplers]))
 
     def energy_from_screen(self, screen: np.ndarray) -> np.ndarray:
-        from pipeline.render.fused import fused_colour_scores, fused_silhouette_scores
-
         self._last_screen = screen
         r = fused_silhouette_scores(screen, self.scene.faces, target=self.target,
                                     cull_backfaces=self.scene.cull_backfaces)
@@ -660,8 +374,6 @@ class CompressiveLikelihood(_Synthesising):
         return self.m / (w * h)
 
     def energy_from_screen(self, screen: np.ndarray) -> np.ndarray:
-        from pipeline.render.raster import render_colour
-
         n, vw = screen.shape[:2]
         ch = {"L": 0}.get(self.channel)
         out = np.empty((n, vw))
@@ -670,9 +382,9 @@ class CompressiveLikelihood(_Synthesising):
             sub = screen[a : a + chunk]
             if ch is not None:  # one channel is all the difference image needs
                 img = render_colour(sub, self.scene.faces, self.scene.size,
-                                    self.scene.colours[:, ch : ch + 1], background=np.array([_SENTINEL_L]),
+                                    self.scene.colours[:, ch : ch + 1], background=np.array([SENTINEL_L]),
                                     cull_backfaces=self.scene.cull_backfaces)
-                cov = img[..., 0] > _SENTINEL_L / 2
+                cov = img[..., 0] > SENTINEL_L / 2
                 bg = self.obs.background_lab[None, ..., ch]
                 d = np.where(cov, img[..., 0] - bg, np.float32(0.0))
             else:
@@ -744,14 +456,33 @@ class ReweightedBest(Likelihood):
         return out
 
 
-LIKELIHOODS: dict[str, type[Likelihood]] = {
-    "silhouette": SilhouetteXOR,
-    "relaxed": RelaxedSilhouette,
-    "colour": ColourLab,
-    "ciede2000": ColourDeltaE,
-    "mi": MutualInformationLikelihood,
-    "gradual": GradualSampling,
-    "compressive": CompressiveLikelihood,
+@dataclass(frozen=True)
+class LikelihoodEntry:
+    """One row of :data:`LIKELIHOODS`.
+
+    Attributes
+    ----------
+    cls : the likelihood class.
+    weight : its weight as a term of the tracker's sum: it brings the terms to comparable magnitudes
+        near the optimum (the relaxed silhouette energy is ~0.1-1, the Lab L2 mean ~100-400, the
+        CIEDE2000 mean ~5-20, MI energies ~-1..0).
+    colour : it needs the observed Lab images and the model colours.
+    """
+
+    cls: type[Likelihood]
+    weight: float = 1.0
+    colour: bool = False
+
+
+# The one table of likelihood names: ``mocap track --likelihood``, the add-on and the tracker read it.
+LIKELIHOODS: dict[str, LikelihoodEntry] = {
+    "silhouette": LikelihoodEntry(RelaxedSilhouette),
+    "xor": LikelihoodEntry(SilhouetteXOR),
+    "colour": LikelihoodEntry(ColourLab, 1.0 / 400.0, colour=True),
+    "ciede2000": LikelihoodEntry(ColourDeltaE, 1.0 / 20.0, colour=True),
+    "mi": LikelihoodEntry(MutualInformationLikelihood, colour=True),
+    "gradual": LikelihoodEntry(GradualSampling),
+    "compressive": LikelihoodEntry(CompressiveLikelihood, colour=True),
 }
 
 
@@ -764,7 +495,7 @@ def make_likelihood(name: str, obs: FrameObservations, scene: Scene, layers: int
     caller passes its own ``schedule`` / ``config``).
     """
     try:
-        cls = LIKELIHOODS[name]
+        cls = LIKELIHOODS[name].cls
     except KeyError:
         raise InputError(f"unknown likelihood {name!r}; choose one of {sorted(LIKELIHOODS)}",
                          field="likelihood") from None

@@ -1,7 +1,7 @@
 """Synthetic observations with known answers, for tests, sweeps and the likelihood bench.
 
-:func:`observe` renders a :class:`~pipeline.observe.likelihood.Scene` at a known pose over a
-textured background and returns the :class:`~pipeline.observe.likelihood.FrameObservations` of
+:func:`observe` renders a :class:`~pipeline.render.scene.Scene` at a known pose over a
+textured background and returns the :class:`~pipeline.observe.observations.FrameObservations` of
 that frame (silhouettes exact, Lab images and backgrounds). :func:`ring_cameras` places ``Vw``
 cameras on a circle looking at a point. :func:`ellipsoid_mesh` and :func:`rigid_body` give a small
 closed mesh moved by a 6-DOF pose, for tests that do not need the articulated body.
@@ -11,17 +11,20 @@ from __future__ import annotations
 
 import numpy as np
 
+from pipeline.body.primitives import capsule_body
 from pipeline.body.rotations import euler_to_matrix
+from pipeline.body.skeleton import load_skeleton
+from pipeline.body.skinning import skin_mesh
+from pipeline.camera.model import Camera
 from pipeline.observe.colour import rgb_to_lab
-from pipeline.observe.likelihood import FrameObservations, Scene
+from pipeline.observe.observations import FrameObservations
+from pipeline.render.scene import Scene
 from pipeline.validate import as_rng
 
 
 def ring_cameras(n: int = 4, size: tuple[int, int] = (160, 120), radius: float = 4.0, height: float = 1.2,
                  target: tuple[float, float, float] = (0.0, 0.0, 1.0), fov: float = 50.0) -> list:
     """``n`` distortion-free cameras on a horizontal circle, looking at ``target`` (metres)."""
-    from pipeline.camera.model import Camera
-
     cams = []
     for i in range(n):
         a = 2 * np.pi * i / n + 0.3
@@ -144,11 +147,6 @@ def capsule_scene(size: tuple[int, int] = (160, 120), n_views: int = 4, cull_bac
     Returns ``(scene, true_pose (25,))``; vertices come from FK + linear blend skinning. Raises
     ImportError if the body modules are not available.
     """
-    from pipeline.body.primitives import capsule_body
-    from pipeline.body.skeleton import load_skeleton
-    from pipeline.body.skinning import skin_mesh
-    from pipeline.observe.likelihood import Scene
-
     skeleton = load_skeleton()
     mesh = capsule_body(skeleton)
     rgb = np.array([_PART_RGB.get(mesh.part_names[p], (0.5, 0.5, 0.5)) for p in mesh.vertex_parts])

@@ -41,13 +41,13 @@ from pipeline.body.loader import Body, capsule_subject, save_capsule_subject
 from pipeline.body.skeleton import load_skeleton
 from pipeline.camera.model import triangulate
 from pipeline.errors import InputError
-from pipeline.observe.likelihood import FrameObservations, Scene, make_likelihood
+from pipeline.observe.likelihood import make_likelihood
+from pipeline.observe.observations import FrameObservations, ObservationConfig, Observer
 from pipeline.optimise.base import Bounds
 from pipeline.optimise.cma_annealing import CMAAnnealing
 from pipeline.optimise.cmaes import CMAES
 from pipeline.progress import Progress, report
-from pipeline.render.scene import project_vertices
-from pipeline.track.observations import ObservationConfig, Observer
+from pipeline.render.scene import Scene, project_vertices
 from pipeline.track.overlay import contour_overlay, model_silhouettes, write_png
 from pipeline.track.tracker import LayeredEnergy
 
@@ -66,7 +66,7 @@ class InitConfig:
     refine_evals, refine_popsize, refine_sigma, refine_restarts : the whole-pose CMA-ES stage:
         evaluations per run, population, initial step (radians; 3 cm for the root position), runs
         from the same start (the best is kept); ``refine_evals=0`` skips the stage.
-    fit_energy : likelihood of the whole-pose and shape stages (``silhouette`` = XOR).
+    fit_energy : likelihood of the whole-pose and shape stages: ``xor`` or ``silhouette`` (relaxed).
     long_side : image resolution (longer side) for the fit.
     fit_shape : run the shape stages.
     seed : random seed.
@@ -82,7 +82,7 @@ class InitConfig:
     refine_sigma: float = 0.35
     refine_restarts: int = 3
     fit_shape: bool = True
-    fit_energy: str = "silhouette"
+    fit_energy: str = "xor"
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -95,8 +95,8 @@ class InitConfig:
             raise InputError("refine_evals >= 0, refine_restarts >= 1, refine_popsize >= 2", field="refine")
         if not self.refine_sigma > 0:
             raise InputError(f"must be positive, got {self.refine_sigma}", field="refine_sigma")
-        if self.fit_energy not in ("silhouette", "relaxed"):
-            raise InputError(f"must be 'silhouette' or 'relaxed', not {self.fit_energy!r}",
+        if self.fit_energy not in ("xor", "silhouette"):
+            raise InputError(f"must be 'xor' or 'silhouette', not {self.fit_energy!r}",
                              field="fit_energy")
 
 
@@ -304,7 +304,7 @@ def initialise(
     def pose_stage(start: np.ndarray, active: list[int], sigma: np.ndarray) -> tuple[np.ndarray, float]:
         """CMA-Annealing over the ``active`` DOFs of ``start``, the other DOFs held."""
         scene = Scene(body.pose_vertices, cams, body.mesh.faces)
-        lik = make_likelihood("relaxed", obs, scene, layers=config.layers)
+        lik = make_likelihood("silhouette", obs, scene, layers=config.layers)
         act = np.array(active)
 
         def energy_of(x: np.ndarray) -> np.ndarray:

@@ -13,8 +13,8 @@ from pipeline.body.loader import load_body
 from pipeline.errors import InputError
 from pipeline.io.motion import parse_frame_range
 from pipeline.io.session import Session
+from pipeline.observe.observations import ObservationConfig, Observer
 from pipeline.progress import Progress
-from pipeline.track.observations import ObservationConfig, Observer
 from pipeline.track.outputs import write_outputs
 from pipeline.track.tracker import TrackConfig, Tracker
 

@@ -43,29 +43,17 @@ from pipeline.body.limits import load_joint_limits
 from pipeline.body.loader import Body
 from pipeline.errors import InputError
 from pipeline.io.atomic import atomic_save
-from pipeline.observe.likelihood import Likelihood, Scene, WeightedSum, make_likelihood
+from pipeline.observe.likelihood import LIKELIHOODS, Likelihood, WeightedSum, make_likelihood
+from pipeline.observe.observations import Observer
 from pipeline.optimise.annealing import AnnealedParticleFilter
 from pipeline.optimise.base import Bounds, SequentialOptimiser, TangentPerturbation, TrackingState
 from pipeline.optimise.cma_annealing import CMAAnnealing
 from pipeline.optimise.cmaes import CMAES
 from pipeline.progress import Progress, report
-from pipeline.track.observations import Observer
+from pipeline.render.scene import Scene
 
 log = logging.getLogger(__name__)
 
-# --likelihood names -> (likelihood class name in pipeline.observe.likelihood, weight). The weights
-# bring the terms to comparable magnitudes near the optimum: the relaxed silhouette energy is ~0.1-1,
-# the Lab L2 mean ~100-400, the CIEDE2000 mean ~5-20, MI energies ~-1..0.
-LIKELIHOOD_TERMS: dict[str, tuple[str, float]] = {
-    "silhouette": ("relaxed", 1.0),
-    "xor": ("silhouette", 1.0),
-    "colour": ("colour", 1.0 / 400.0),
-    "ciede2000": ("ciede2000", 1.0 / 20.0),
-    "mi": ("mi", 1.0),
-    "gradual": ("gradual", 1.0),
-    "compressive": ("compressive", 1.0),
-}
-COLOUR_TERMS = {"colour", "ciede2000", "mi", "compressive"}
 OPTIMISERS = ("cmaes", "cma_annealing", "apf")
 
 # Random-walk standard deviation per DOF group at 30 fps (scaled by fps ratio and noise_scale).
@@ -98,9 +86,9 @@ def parse_likelihoods(text: str | Sequence[str]) -> tuple[str, ...]:
     if not names:
         raise InputError("no likelihood given", field="likelihood")
     for n in names:
-        if n not in LIKELIHOOD_TERMS:
+        if n not in LIKELIHOODS:
             raise InputError(
-                f"unknown likelihood {n!r}; choose from {', '.join(LIKELIHOOD_TERMS)}", field="likelihood"
+                f"unknown likelihood {n!r}; choose from {', '.join(LIKELIHOODS)}", field="likelihood"
             )
     return names
 
@@ -113,7 +101,7 @@ class TrackConfig:
     ----------
     particles : particles per layer.
     layers : annealing layers per frame (evaluations per frame = particles x layers).
-    likelihoods : names from :data:`LIKELIHOOD_TERMS`, summed with their weights.
+    likelihoods : names from :data:`pipeline.observe.likelihood.LIKELIHOODS`, summed with their weights.
     optimiser : ``"cmaes"`` (Alg. 8), ``"cma_annealing"`` (Alg. 9) or ``"apf"`` (Alg. 5).
     popsize : CMA-ES population per generation (``cmaes`` only; the budget stays particles x layers).
     temporal : ``"random_walk"`` or ``"constant_velocity"``.
@@ -175,7 +163,7 @@ class TrackConfig:
 
     @property
     def needs_colour(self) -> bool:
-        return bool(COLOUR_TERMS & set(self.likelihoods))
+        return any(LIKELIHOODS[n].colour for n in self.likelihoods)
 
     def fingerprint(self) -> str:
         """A hash of the settings that change results (resume refuses a different one)."""
@@ -317,8 +305,8 @@ class Tracker:
         scene = Scene(self.body.pose_vertices, self.observer.cameras, self.faces, colours=self.model_colours)
         terms = []
         for name in self.config.likelihoods:
-            cls_name, weight = LIKELIHOOD_TERMS[name]
-            terms.append((weight, make_likelihood(cls_name, obs, scene, layers=self.config.layers)))
+            lik = make_likelihood(name, obs, scene, layers=self.config.layers)
+            terms.append((LIKELIHOODS[name].weight, lik))
         return terms[0][1] if len(terms) == 1 and terms[0][0] == 1.0 else WeightedSum(terms)
 
     def _blend_colours(self, obs) -> np.ndarray:
@@ -417,7 +405,6 @@ class Tracker:
 
 
 __all__ = [
-    "LIKELIHOOD_TERMS",
     "OPTIMISERS",
     "LayeredEnergy",
     "TrackConfig",
