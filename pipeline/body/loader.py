@@ -24,9 +24,11 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.body.mesh import BodyMesh
+from pipeline.body.needle import parse_needles
 from pipeline.body.primitives import capsule_body
 from pipeline.body.skeleton import BodySkeleton, load_skeleton
 from pipeline.body.skinning import skin_mesh
+from pipeline.body.subject import load_tracking_body
 from pipeline.errors import InputError, MissingInputError
 from pipeline.io.atomic import atomic_write
 
@@ -135,13 +137,9 @@ def load_body(folder: str | os.PathLike, *, mesh: str = "proxy") -> Body:
         sk = sk0.with_rest_positions(_rest_positions(doc, sk0, path))
         return Body(sk, capsule_body(sk), "capsule", pose, folder)
     if doc.get("body") == "needle":  # needle body (pipeline/body/needle.py, issue #10)
-        from pipeline.body.needle import parse_needles
-
         sk = sk0.with_rest_positions(_rest_positions(doc, sk0, path))
         layout, lengths, weights = parse_needles(doc, sk, path)
         return Body(sk, layout.mesh(lengths, weights=weights), "needle", pose, folder)
-    from pipeline.body.subject import load_tracking_body
-
     if mesh not in ("proxy", "full"):
         raise InputError(f"mesh must be 'proxy' or 'full', not {mesh!r}", field="mesh")
     body_mesh, sk = load_tracking_body(folder, full=mesh == "full", skeleton=sk0)

@@ -6,7 +6,8 @@ subject model (the MakeHuman proxy and full mesh); consumed by skinning
 
 Conventions: vertices in metres, world frame of the skeleton's rest pose (Z up, facing -Y); faces
 counter-clockwise seen from outside (right-hand normals point out of the body); skin weights as the
-``K`` most influential joints per vertex (indices into ``joint_names``, weights summing to 1).
+``K`` most influential joints per vertex (indices into ``joint_names``, weights summing to 1);
+:func:`top_k_weights` turns dense ``(V, J)`` weights into that form.
 """
 
 from __future__ import annotations
@@ -161,3 +162,13 @@ class BodyMesh:
                 )
             table[j] = lookup[name]
         return table[self.skin_indices]
+
+
+def top_k_weights(weights: np.ndarray, k: int = 4) -> tuple[np.ndarray, np.ndarray]:
+    """The ``k`` largest weights per row of dense ``(V, J)`` weights, renormalised: (idx, w), (V, k)."""
+    w = np.asarray(weights, dtype=np.float64)
+    k = min(k, w.shape[1])
+    idx = np.argsort(-w, axis=1, kind="stable")[:, :k]
+    top = np.take_along_axis(w, idx, axis=1)
+    top /= np.maximum(top.sum(axis=1, keepdims=True), 1e-300)
+    return idx.astype(np.int32), top

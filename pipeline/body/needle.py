@@ -30,8 +30,8 @@ The contour generator of a disk for a camera (4.3.1.1) and the needle-to-silhoue
 (Bresenham's line, 4.3.1) are here too; the shape fits live in :mod:`pipeline.body.needle_fit`.
 
 Needle subject folders (``subject.json`` with ``"body": "needle"``) are written by
-:func:`save_needle_subject` and read by :func:`load_needle_body` (through
-:func:`pipeline.body.loader.load_body`).
+:func:`save_needle_subject` and read by :func:`pipeline.body.loader.load_body` (through
+:func:`parse_needles`).
 """
 
 from __future__ import annotations
@@ -730,14 +730,3 @@ def parse_needles(
         raise InputError(str(exc), path=path, field="needles") from None
     return layout, np.concatenate(lengths), weights
 
-
-def load_needle_body(folder: str | os.PathLike):
-    """Load a needle SUBJECT folder as a :class:`pipeline.body.loader.Body` (kind ``"needle"``)."""
-    from pipeline.body.loader import load_body
-
-    body = load_body(folder)
-    if body.kind != "needle":
-        raise InputError(
-            f"not a needle subject (body kind {body.kind!r})", path=Path(folder) / "subject.json"
-        )
-    return body

@@ -23,6 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
+from pipeline.body.mesh import BodyMesh, top_k_weights
+from pipeline.body.segments import SEGMENT_BONES
 from pipeline.errors import InputError, MissingInputError
 from pipeline.io.atomic import atomic_save
 
@@ -156,9 +158,6 @@ class Proxy:
 
     def body_mesh(self, k: int = 4):
         """As a :class:`pipeline.body.mesh.BodyMesh` (top-``k`` weights, atlas UVs)."""
-        from pipeline.body.mesh import BodyMesh
-        from pipeline.body.subject import SEGMENT_BONES, top_k_weights
-
         idx, w = top_k_weights(self.joint_weights, k)
         return BodyMesh(
             vertices=self.vertices,

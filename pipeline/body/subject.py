@@ -29,98 +29,16 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.body import shape_space as ss
+from pipeline.body.mesh import BodyMesh, top_k_weights
+from pipeline.body.proxy import load_proxy
+from pipeline.body.segments import BONE_TO_JOINT, END_SITES, SEGMENT_BONES, SEGMENT_JOINT
+from pipeline.body.skeleton import load_skeleton
 from pipeline.errors import InputError, MissingInputError
 from pipeline.io.atomic import atomic_save, atomic_write
 
 log = logging.getLogger(__name__)
 
 SUBJECT_FORMAT = 1
-# Tracked segments (DESIGN.md section 4) and the cmu_mb rig bones grouped onto each.
-SEGMENT_BONES: dict[str, tuple[str, ...]] = {
-    "torso": (
-        "Hips",
-        "LowerBack",
-        "Spine",
-        "Spine1",
-        "LHipJoint",
-        "RHipJoint",
-        "LeftShoulder",
-        "RightShoulder",
-    ),
-    "head": ("Neck", "Neck1", "Head"),
-    "left_upper_arm": ("LeftArm",),
-    "left_forearm": ("LeftForeArm",),
-    "left_hand": ("LeftHand", "LThumb", "LeftFingerBase", "LeftHandFinger1"),
-    "right_upper_arm": ("RightArm",),
-    "right_forearm": ("RightForeArm",),
-    "right_hand": ("RightHand", "RThumb", "RightFingerBase", "RightHandFinger1"),
-    "left_thigh": ("LeftUpLeg",),
-    "left_calf": ("LeftLeg",),
-    "left_foot": ("LeftFoot", "LeftToeBase"),
-    "right_thigh": ("RightUpLeg",),
-    "right_calf": ("RightLeg",),
-    "right_foot": ("RightFoot", "RightToeBase"),
-}
-# The skeleton joint whose transform moves each segment (the head of the segment's first bone).
-SEGMENT_JOINT = {
-    "torso": "Hips",
-    "head": "Neck",
-    "left_upper_arm": "LeftArm",
-    "left_forearm": "LeftForeArm",
-    "left_hand": "LeftHand",
-    "right_upper_arm": "RightArm",
-    "right_forearm": "RightForeArm",
-    "right_hand": "RightHand",
-    "left_thigh": "LeftUpLeg",
-    "left_calf": "LeftLeg",
-    "left_foot": "LeftFoot",
-    "right_thigh": "RightUpLeg",
-    "right_calf": "RightLeg",
-    "right_foot": "RightFoot",
-}
-# cmu_mb bone -> skeleton joint that carries its skin weight (bones the skeleton lacks go to the
-# nearest skeleton ancestor).
-BONE_TO_JOINT = {
-    "Hips": "Hips",
-    "LowerBack": "Hips",
-    "LHipJoint": "Hips",
-    "RHipJoint": "Hips",
-    "Spine": "Spine",
-    "Spine1": "Spine1",
-    "Neck": "Neck",
-    "Neck1": "Neck",
-    "Head": "Head",
-    "LeftShoulder": "LeftShoulder",
-    "LeftArm": "LeftArm",
-    "LeftForeArm": "LeftForeArm",
-    "LeftHand": "LeftHand",
-    "LThumb": "LeftHand",
-    "LeftFingerBase": "LeftHand",
-    "LeftHandFinger1": "LeftHand",
-    "RightShoulder": "RightShoulder",
-    "RightArm": "RightArm",
-    "RightForeArm": "RightForeArm",
-    "RightHand": "RightHand",
-    "RThumb": "RightHand",
-    "RightFingerBase": "RightHand",
-    "RightHandFinger1": "RightHand",
-    "LeftUpLeg": "LeftUpLeg",
-    "LeftLeg": "LeftLeg",
-    "LeftFoot": "LeftFoot",
-    "LeftToeBase": "LeftToeBase",
-    "RightUpLeg": "RightUpLeg",
-    "RightLeg": "RightLeg",
-    "RightFoot": "RightFoot",
-    "RightToeBase": "RightToeBase",
-}
-# Skeleton end sites: the tail of a rig bone.
-END_SITES = {
-    "HeadEnd": "Head",
-    "LeftHandEnd": "LeftHand",
-    "RightHandEnd": "RightHand",
-    "LeftToeEnd": "LeftToeBase",
-    "RightToeEnd": "RightToeBase",
-}
 ITERATED = ("height", "weight", "shape")  # measured features the request is corrected for
 
 
@@ -212,15 +130,11 @@ class Subject:
 
     def bone_lengths(self) -> dict[str, float]:
         """Length of each skeleton bone (joint to parent), metres."""
-        from pipeline.body.skeleton import load_skeleton
-
         sk = self.skeleton(load_skeleton())
         return {n: float(x) for n, x in zip(sk.joint_names, sk.bone_lengths, strict=True)}
 
     def skeleton(self, skeleton=None):
         """The 25-DOF skeleton with this subject's proportions (``BodySkeleton.with_rest_positions``)."""
-        from pipeline.body.skeleton import load_skeleton
-
         sk = skeleton if skeleton is not None else load_skeleton()
         pos = np.array(sk.rest_positions)
         names = list(self.joint_names)
@@ -488,16 +402,6 @@ def load_subject(folder: str | os.PathLike) -> Subject:
 # Skinnable meshes (pipeline.body.mesh.BodyMesh) and the one-call loader
 
 
-def top_k_weights(weights: np.ndarray, k: int = 4) -> tuple[np.ndarray, np.ndarray]:
-    """The ``k`` largest weights per row of dense ``(V, J)`` weights, renormalised: (idx, w), (V, k)."""
-    w = np.asarray(weights, dtype=np.float64)
-    k = min(k, w.shape[1])
-    idx = np.argsort(-w, axis=1, kind="stable")[:, :k]
-    top = np.take_along_axis(w, idx, axis=1)
-    top /= np.maximum(top.sum(axis=1, keepdims=True), 1e-300)
-    return idx.astype(np.int32), top
-
-
 def split_uv_seams(faces: np.ndarray, face_uvs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Duplicate vertices along UV seams: (source vertex (Vs,), source uv (Vs,), faces (F, n) into Vs)."""
     pairs = np.stack([np.asarray(faces).ravel(), np.asarray(face_uvs).ravel()], axis=1)
@@ -510,8 +414,6 @@ def subject_body_mesh(subject: Subject, *, uvs: bool = False, k: int = 4):
 
     With ``uvs=True`` vertices are split along MakeHuman's UV seams so every vertex has one UV.
     """
-    from pipeline.body.mesh import BodyMesh
-
     faces, verts, weights, parts, uv = (
         subject.faces,
         subject.vertices,
@@ -548,6 +450,4 @@ def load_tracking_body(folder: str | os.PathLike, *, full: bool = False, skeleto
     sk = subject.skeleton(skeleton)
     if full:
         return subject_body_mesh(subject, uvs=True, k=k), sk
-    from pipeline.body.proxy import load_proxy
-
     return load_proxy(folder).body_mesh(k=k), sk
