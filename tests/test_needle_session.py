@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from pipeline.body.loader import load_body
-from pipeline.body.needle_fit import fit_needle_subject
 from pipeline.io.bvh import read_bvh
 from pipeline.synth.cameras import RingRig
 from pipeline.synth.session import SynthConfig, make_session
+from pipeline.track.needle_init import fit_needle_subject
 from pipeline.track.run import track_session
 from pipeline.track.tracker import TrackConfig
 

@@ -30,7 +30,8 @@ Two energies, two optimisers (scipy):
 Posed vertices are affine in the lengths: ``X = A + (G L) * B`` (pipeline/body/needle.py), so each
 energy evaluation is a projection and a render of the changed segment, no skinning.
 
-:func:`fit_needle_subject` is the entry point of ``mocap init --body needle``.
+:func:`fit_needles` runs them in sequence; ``mocap init --body needle`` calls it through
+:func:`pipeline.track.needle_init.fit_needle_subject`.
 """
 
 from __future__ import annotations
@@ -38,28 +39,16 @@ from __future__ import annotations
 import contextlib
 import functools
 import logging
-import os
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numba
 import numpy as np
 from scipy.optimize import least_squares, minimize
 
-from pipeline.body.loader import Body
 from pipeline.body.mesh import BodyMesh
-from pipeline.body.needle import (
-    DEFAULT_SEGMENTS,
-    NeedleLayout,
-    NeedleSegment,
-    contour_correspondence,
-    disk_basis,
-    needle_layout,
-    save_needle_subject,
-)
-from pipeline.body.skeleton import BodySkeleton, load_skeleton
+from pipeline.body.needle import NeedleLayout, contour_correspondence, disk_basis
 from pipeline.body.skinning import skin_mesh
 from pipeline.camera.model import Camera
 from pipeline.errors import InputError
@@ -653,32 +642,8 @@ def fit_continuous(
 
 
 # --------------------------------------------------------------------------------------------------
-# Entry point of `mocap init --body needle`
+# Both fits in sequence
 # --------------------------------------------------------------------------------------------------
-
-
-@dataclass
-class NeedleFitResult:
-    """The fitted needle subject.
-
-    Attributes
-    ----------
-    layout : the needle layout; lengths : (N,) fitted needle lengths, metres.
-    body : the :class:`~pipeline.body.loader.Body` (kind ``"needle"``) with ``initial_pose = pose``.
-    infos : one :class:`FitInfo` per fit stage.
-    folder : where the subject was saved (``None`` unless ``out`` was given).
-    """
-
-    layout: NeedleLayout
-    lengths: np.ndarray
-    body: Body
-    infos: list[FitInfo]
-    folder: Path | None = None
-
-    @property
-    def xor_per_view(self) -> list[int]:
-        """Residual non-overlap (pixels) per view after the last stage."""
-        return self.infos[-1].xor_after
 
 
 def fit_needles(
@@ -708,69 +673,3 @@ def fit_needles(
                                progress=progress)  # fmt: skip
         infos.append(info)
     return L, infos
-
-
-def fit_needle_subject(
-    session: object,
-    frame: int,
-    pose: np.ndarray,
-    *,
-    skeleton: BodySkeleton | None = None,
-    method: str = "powell",
-    masks: np.ndarray | None = None,
-    cameras: Sequence[Camera] | None = None,
-    long_side: int = 320,
-    segments: Sequence[NeedleSegment] = DEFAULT_SEGMENTS,
-    config: NeedleFitConfig | None = None,
-    weights: str = "rigid",
-    out: str | os.PathLike | None = None,
-    progress: Progress | None = None,
-) -> NeedleFitResult:
-    """Fit a needle body to one frame of a session with the pose known (``mocap init --body needle``).
-
-    Parameters
-    ----------
-    session : a SESSION folder, an open :class:`pipeline.io.session.Session` or a
-        :class:`pipeline.track.observations.Observer`; its frame ``frame`` is observed at tracking
-        resolution (``long_side``, or the Observer's) by background subtraction, unless ``masks`` and
-        ``cameras`` are given.
-    frame : the frame index.
-    pose : (D,) the pose of that frame (from the hierarchical pose fit), for ``skeleton``.
-    skeleton : the skeleton with the subject's proportions (default: the default skeleton).
-    method : ``"powell"`` (discrete energy eq. 4.3.1, the default: the thesis' faster fit),
-        ``"lm"`` (continuous energy eq. 4.3.2) or ``"lm+powell"`` (continuous, then discrete).
-    masks, cameras : observed silhouettes (n_views, H, W) and their cameras, bypassing the session.
-    long_side : tracking resolution, pixels (longer image side).
-    segments : the needle segments.
-    config : :class:`NeedleFitConfig`.
-    weights : skin weights of the saved mesh, ``"rigid"`` or ``"smooth"``.
-    out : if given, the needle SUBJECT folder to write (:func:`pipeline.body.needle.save_needle_subject`)
-        with ``initial_pose = pose``; ``mocap track --subject out`` then loads it.
-
-    Returns
-    -------
-    :class:`NeedleFitResult`.
-    """
-    sk = skeleton or load_skeleton()
-    pose = sk.check_poses(pose, "pose")[0]
-    if masks is None or cameras is None:
-        from pipeline.track.observations import ObservationConfig, Observer
-        from pipeline.track.run import open_session
-
-        if hasattr(session, "observe") and hasattr(session, "cameras"):
-            observer = session  # an Observer already set up by the caller
-        else:
-            sess = open_session(session) if isinstance(session, (str, os.PathLike)) else session
-            observer = Observer(sess, ObservationConfig(long_side=long_side))  # type: ignore[arg-type]
-        obs = observer.observe(int(frame), colour=False)  # type: ignore[attr-defined]
-        masks, cameras = obs.masks, observer.cameras
-    layout = needle_layout(sk, segments)
-    L, infos = fit_needles(layout, pose, cameras, masks, method=method, config=config, progress=progress)
-    body = Body(sk, layout.mesh(L, weights=weights), "needle", pose)
-    folder = None
-    if out is not None:
-        extra = {"frame": int(frame), "stages": [i.to_dict() for i in infos]}
-        folder = save_needle_subject(layout, L, out, pose, weights=weights, extra=extra)
-        body = Body(sk, body.mesh, "needle", pose, folder)
-    log.info("needle fit (%s): residual XOR per view %s", method, infos[-1].xor_after)
-    return NeedleFitResult(layout, L, body, infos, folder)

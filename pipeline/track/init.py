@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.body.limits import load_joint_limits
-from pipeline.body.loader import Body, capsule_subject, save_capsule_subject
+from pipeline.body.loader import Body, capsule_subject, load_body, save_capsule_subject
 from pipeline.body.skeleton import load_skeleton
 from pipeline.camera.model import triangulate
 from pipeline.errors import InputError
@@ -47,6 +47,7 @@ from pipeline.optimise.cma_annealing import CMAAnnealing
 from pipeline.optimise.cmaes import CMAES
 from pipeline.progress import Progress, report
 from pipeline.render.scene import project_vertices
+from pipeline.track.needle_init import fit_needle_subject
 from pipeline.track.observations import ObservationConfig, Observer
 from pipeline.track.overlay import contour_overlay, model_silhouettes, write_png
 from pipeline.track.tracker import LayeredEnergy
@@ -558,9 +559,6 @@ def run_init(
     snaps.mkdir(parents=True, exist_ok=True)
     result = initialise(observer, frame, shape, config, snapshots=snaps, progress=progress)
     if body == "needle":
-        from pipeline.body.loader import load_body
-        from pipeline.body.needle_fit import fit_needle_subject
-
         fit_needle_subject(
             observer, frame, result.pose, skeleton=result.body.skeleton, out=out, progress=progress
         )
