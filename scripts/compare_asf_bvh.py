@@ -29,7 +29,7 @@ if str(ROOT) not in sys.path:
 
 from pipeline.io.asf_amc import read_amc  # noqa: E402
 from pipeline.io.bvh import read_bvh  # noqa: E402
-from pipeline.io.motion import Joint, Motion  # noqa: E402
+from pipeline.io.motion import Motion  # noqa: E402
 from pipeline.io.motion_fk import motion_positions  # noqa: E402
 
 BVH_TO_ASF = {
@@ -98,19 +98,7 @@ def with_bvh_hierarchy(motion: Motion) -> Motion:
     joints = []
     for j in skel.joints:
         if j.parent >= 0 and skel.joints[j.parent].name in DROPPED_SEGMENTS:
-            j = Joint(
-                j.name,
-                j.parent,
-                np.zeros(3),
-                j.channels,
-                j.end_site,
-                j.extrinsic,
-                j.axis,
-                j.axis_order,
-                j.axis_mode,
-                j.translation,
-                j.limits,
-            )
+            j = j.replace(offset=np.zeros(3))
         joints.append(j)
     return Motion(skel.replace(joints=tuple(joints)), motion.values, motion.frame_time)
 

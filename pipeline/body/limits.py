@@ -16,14 +16,14 @@ from __future__ import annotations
 
 import logging
 import os
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from pipeline.body.skeleton import BodySkeleton
-from pipeline.errors import InputError, MissingInputError
+from pipeline.errors import InputError
+from pipeline.io.text import read_toml
 from pipeline.validate import as_rng
 
 log = logging.getLogger(__name__)
@@ -149,13 +149,7 @@ def load_joint_limits(skeleton: BodySkeleton, path: str | os.PathLike | None = N
     entry is malformed or a DOF of the skeleton has no limits.
     """
     p = Path(DEFAULT_LIMITS_PATH if path is None else path)
-    if not p.is_file():
-        raise MissingInputError("joint limits file not found", path=p)
-    try:
-        with open(p, "rb") as fh:
-            doc = tomllib.load(fh)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"not valid TOML ({exc})", path=p) from None
+    doc = read_toml(p, "joint limits file not found")
     meta = doc.get("meta", {})
     entries = doc.get("limits")
     if not isinstance(entries, list):

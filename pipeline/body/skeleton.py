@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import logging
 import os
-import tomllib
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -43,7 +42,8 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.body import rotations as rot
-from pipeline.errors import InputError, MissingInputError
+from pipeline.errors import InputError
+from pipeline.io.text import read_toml
 
 log = logging.getLogger(__name__)
 
@@ -497,13 +497,7 @@ def load_skeleton(path: str | os.PathLike | None = None, *, optional: Iterable[s
     """
     p = Path(DEFAULT_SKELETON_PATH if path is None else path)
     spath = str(p)
-    if not p.is_file():
-        raise MissingInputError("skeleton definition not found", path=p)
-    try:
-        with open(p, "rb") as fh:
-            doc = tomllib.load(fh)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"not valid TOML ({exc})", path=p) from None
+    doc = read_toml(p, "skeleton definition not found")
     groups = tuple(OPTIONAL_GROUPS if "all" in tuple(optional) else optional)
     for g in groups:
         if g not in OPTIONAL_GROUPS:

@@ -52,6 +52,7 @@ from pipeline.io.motion import (
     Skeleton,
     parse_length_unit,
 )
+from pipeline.io.text import read_text
 
 log = logging.getLogger(__name__)
 
@@ -68,20 +69,6 @@ _DOF_TO_CHANNEL = {
     "l": "length",
 }
 _CHANNEL_TO_DOF = {v: k for k, v in _DOF_TO_CHANNEL.items()}
-
-
-def _read_text(path: str | os.PathLike) -> str:
-    try:
-        with open(path, "rb") as fh:
-            raw = fh.read()
-    except FileNotFoundError:
-        raise MissingInputError("no such file", path=path) from None
-    except IsADirectoryError:
-        raise InputError("is a folder, expected a file", path=path) from None
-    text = raw.decode("utf-8", errors="replace")
-    if "\n" not in text and "\r" in text:
-        text = text.replace("\r", "\n")
-    return text
 
 
 # ------------------------------------------------------------------------------------------------ ASF
@@ -421,7 +408,7 @@ def parse_asf(
 
 def read_asf(path: str | os.PathLike, *, scale: str | float | None = None) -> Skeleton:
     """Read an ASF file (see :func:`parse_asf`)."""
-    return parse_asf(_read_text(path), path=path, scale=scale)
+    return parse_asf(read_text(path), path=path, scale=scale)
 
 
 # ------------------------------------------------------------------------------------------------ AMC
@@ -655,7 +642,7 @@ def read_amc(
     else:
         asf_path = Path(asf) if asf is not None else find_asf(path)
         skeleton = read_asf(asf_path, scale=scale)
-    return parse_amc(_read_text(path), skeleton, path=path, asf_path=asf_path, frame_time=frame_time)
+    return parse_amc(read_text(path), skeleton, path=path, asf_path=asf_path, frame_time=frame_time)
 
 
 def find_asf(amc_path: str | os.PathLike) -> Path:

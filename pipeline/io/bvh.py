@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pipeline.errors import InputError, MissingInputError
+from pipeline.errors import InputError
 from pipeline.io.atomic import atomic_write
 from pipeline.io.motion import (
     POSITION_CHANNELS,
@@ -38,6 +38,7 @@ from pipeline.io.motion import (
     make_euler_continuous,
     parse_length_unit,
 )
+from pipeline.io.text import read_text
 
 log = logging.getLogger(__name__)
 
@@ -45,20 +46,6 @@ DEFAULT_ORDER = "ZXY"
 
 
 # --------------------------------------------------------------------------------------------- reading
-
-
-def _read_text(path: str | os.PathLike) -> str:
-    try:
-        with open(path, "rb") as fh:
-            raw = fh.read()
-    except FileNotFoundError:
-        raise MissingInputError("no such file", path=path) from None
-    except IsADirectoryError:
-        raise InputError("is a folder, expected a file", path=path) from None
-    text = raw.decode("utf-8", errors="replace")
-    if "\n" not in text and "\r" in text:  # old Mac line ends
-        text = text.replace("\r", "\n")
-    return text
 
 
 @dataclass
@@ -335,7 +322,7 @@ def parse_bvh(text: str, *, path: str | os.PathLike | None = None, units: str | 
 
 def read_bvh(path: str | os.PathLike, *, units: str | float = "cm") -> Motion:
     """Read a BVH file (see :func:`parse_bvh`)."""
-    return parse_bvh(_read_text(path), path=path, units=units)
+    return parse_bvh(read_text(path), path=path, units=units)
 
 
 def parse_bvh_reference(
@@ -552,21 +539,7 @@ def dfs_sorted(motion: Motion) -> Motion:
     cols = []
     for old in order:
         j = skel.joints[old]
-        joints.append(
-            Joint(
-                j.name,
-                -1 if j.parent < 0 else new_index[j.parent],
-                j.offset,
-                j.channels,
-                j.end_site,
-                j.extrinsic,
-                j.axis,
-                j.axis_order,
-                j.axis_mode,
-                j.translation,
-                j.limits,
-            )
-        )
+        joints.append(j.replace(parent=-1 if j.parent < 0 else new_index[j.parent]))
         cols.append(motion.values[:, skel.channel_slice(old)])
     return Motion(skel.replace(joints=tuple(joints)), np.concatenate(cols, axis=1), motion.frame_time)
 

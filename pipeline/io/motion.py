@@ -35,6 +35,7 @@ Conventions
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -182,6 +183,10 @@ class Joint:
     def has_axis(self) -> bool:
         """True when the joint has a non-zero ASF local axis."""
         return self._has_axis  # type: ignore[attr-defined]
+
+    def replace(self, **changes: Any) -> Joint:
+        """A copy with some fields changed (validated again, like a new joint)."""
+        return dataclasses.replace(self, **changes)
 
 
 @dataclass(frozen=True, eq=False)

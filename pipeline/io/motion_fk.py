@@ -151,6 +151,14 @@ def _local_soa(skeleton: Skeleton, values: np.ndarray) -> tuple[list[np.ndarray 
     return rots, trans
 
 
+def _rotations_aos(rots: list[np.ndarray | None], n: int) -> np.ndarray:
+    """(F, J, 3, 3) rotations from per-joint (3, 3, F) ones (``None`` stands for the identity)."""
+    out = np.empty((n, len(rots), 3, 3))
+    for j, r in enumerate(rots):
+        out[:, j] = np.eye(3) if r is None else r.transpose(2, 0, 1)
+    return out
+
+
 def local_transforms(skeleton: Skeleton, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Local rotations and translations of every joint at every frame.
 
@@ -165,11 +173,7 @@ def local_transforms(skeleton: Skeleton, values: np.ndarray) -> tuple[np.ndarray
     translations : (F, J, 3) float64, file units, the joint's position in its parent's frame.
     """
     rots, trans = _local_soa(skeleton, values)
-    n = trans.shape[2]
-    rot = np.empty((n, len(rots), 3, 3))
-    for j, r in enumerate(rots):
-        rot[:, j] = np.eye(3) if r is None else r.transpose(2, 0, 1)
-    return rot, np.ascontiguousarray(trans.transpose(2, 0, 1))
+    return _rotations_aos(rots, trans.shape[2]), np.ascontiguousarray(trans.transpose(2, 0, 1))
 
 
 def _chain_soa(
@@ -201,11 +205,7 @@ def chain(
     """Compose local transforms down the tree (eq. 4.2): world rotations (F, J, 3, 3), positions (F, J, 3)."""
     rots = [np.ascontiguousarray(rotations[:, j].transpose(1, 2, 0)) for j in range(rotations.shape[1])]
     g, p = _chain_soa(skeleton, rots, np.ascontiguousarray(translations.transpose(1, 2, 0)))
-    n = translations.shape[0]
-    out = np.empty((n, len(g), 3, 3))
-    for j, r in enumerate(g):
-        out[:, j] = np.eye(3) if r is None else r.transpose(2, 0, 1)
-    return out, np.ascontiguousarray(p.transpose(2, 0, 1))
+    return _rotations_aos(g, translations.shape[0]), np.ascontiguousarray(p.transpose(2, 0, 1))
 
 
 def forward_kinematics(
@@ -262,10 +262,7 @@ def forward_kinematics(
     positions = file_to_world(positions, skeleton.scale) if world else np.ascontiguousarray(positions)
     if not return_rotations:
         return positions
-    n = positions.shape[0]
-    rot = np.empty((n, len(g), 3, 3))
-    for j, r in enumerate(g):
-        rot[:, j] = np.eye(3) if r is None else r.transpose(2, 0, 1)
+    rot = _rotations_aos(g, positions.shape[0])
     if world:
         rot = FILE_TO_WORLD @ rot @ FILE_TO_WORLD.T
     return positions, rot

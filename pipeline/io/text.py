@@ -1,0 +1,53 @@
+"""Reading text files for the parsers: one reader, the same errors everywhere.
+
+:func:`read_text` serves the motion formats (BVH, ASF, AMC): bytes decoded as UTF-8 with undecodable
+bytes replaced (old files are often Latin-1; only ASCII matters to the grammar), and old Mac line
+ends (``\\r`` alone) turned into ``\\n``; CRLF is left to the parsers, which accept it.
+:func:`read_toml` serves the shipped TOML definitions (skeleton, joint limits).
+"""
+
+from __future__ import annotations
+
+import os
+import tomllib
+from pathlib import Path
+from typing import Any
+
+from pipeline.errors import InputError, MissingInputError
+
+
+def read_text(path: str | os.PathLike) -> str:
+    """The whole text of ``path``.
+
+    Raises
+    ------
+    MissingInputError if there is no such file; InputError if ``path`` is a folder.
+    """
+    try:
+        with open(path, "rb") as fh:
+            raw = fh.read()
+    except FileNotFoundError:
+        raise MissingInputError("no such file", path=path) from None
+    except IsADirectoryError:
+        raise InputError("is a folder, expected a file", path=path) from None
+    text = raw.decode("utf-8", errors="replace")
+    if "\n" not in text and "\r" in text:  # old Mac line ends
+        text = text.replace("\r", "\n")
+    return text
+
+
+def read_toml(path: Path, missing: str) -> dict[str, Any]:
+    """The parsed TOML document at ``path``.
+
+    Raises
+    ------
+    MissingInputError with the message ``missing`` if the file does not exist; InputError naming the
+    file if it is not valid TOML.
+    """
+    if not path.is_file():
+        raise MissingInputError(missing, path=path)
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"not valid TOML ({exc})", path=path) from None
