@@ -44,6 +44,7 @@ import numpy as np
 
 from pipeline.errors import InputError, MissingInputError
 from pipeline.io.atomic import atomic_write
+from pipeline.io.bvh import dfs_sorted, to_bvh_motion
 from pipeline.io.motion import (
     POSITION_CHANNELS,
     ROTATION_CHANNELS,
@@ -145,6 +146,299 @@ def _order(tok: str, path: str | None, line: int) -> str:
     return o
 
 
+class _AsfReader:
+    """The state of one ASF parse: one method per section reads that section's lines."""
+
+    def __init__(self, path: str | None) -> None:
+        self.path = path
+        self.meta: dict[str, Any] = {
+            "format": "asf",
+            "version": "1.10",
+            "name": "",
+            "mass": 1.0,
+            "length": 1.0,
+            "angle": "deg",
+            "documentation": [],
+            "ids": {},
+            "directions": {},
+            "extra": {},
+        }
+        self.root: dict[str, Any] = {
+            "order": ["TX", "TY", "TZ", "RX", "RY", "RZ"],
+            "axis": "XYZ",
+            "position": [0.0, 0.0, 0.0],
+            "orientation": [0.0, 0.0, 0.0],
+        }
+        self.bones: dict[str, _Bone] = {}
+        self.bone_list: list[_Bone] = []
+        self.hierarchy: list[tuple[int, str, list[str]]] = []
+        self.section: str | None = None
+        self.current: _Bone | None = None  # the bone between 'begin' and 'end'
+        self.pending_limits = 0  # limit pairs still expected on the following lines
+        self.seen: set[str] = set()
+
+    def read(self, lines: list[tuple[int, list[str], str]]) -> None:
+        """Dispatch every line to the reader of its section."""
+        readers = {
+            ":units": self.units,
+            ":documentation": self.documentation,
+            ":root": self.root_line,
+            ":bonedata": self.bonedata,
+            ":hierarchy": self.hierarchy_line,
+        }
+        for ln, tok, raw in lines:
+            if tok[0].startswith(":"):
+                self.start_section(ln, tok)
+                if not (tok[0].lower() == ":units" and len(tok) > 1):
+                    continue
+                tok = tok[1:]  # a unit on the same line as :units
+            reader = readers.get(self.section) if self.section is not None else None
+            if reader is not None:
+                reader(ln, tok, raw)
+            elif self.section is None:
+                raise InputError(
+                    f"expected an ASF keyword such as :version, found {tok[0]!r}", path=self.path, line=ln
+                )
+        self.check_complete(lines[-1][0] if lines else 1)
+
+    def start_section(self, ln: int, tok: list[str]) -> None:
+        """A ``:keyword`` line: ``:version``, ``:name``, ``:units``, ``:documentation``, ``:root``,
+        ``:bonedata``, ``:hierarchy`` (others are ignored)."""
+        key = tok[0].lower()
+        if self.current is not None:
+            raise InputError(
+                f"bone {self.current.name!r} has no 'end'", path=self.path, line=self.current.line
+            )
+        self.section = key
+        if key == ":version" and len(tok) > 1:
+            self.meta["version"] = tok[1]
+        elif key == ":name":
+            self.meta["name"] = " ".join(tok[1:])
+        elif key in (":root", ":bonedata", ":hierarchy"):
+            self.seen.add(key)
+        elif key not in (":units", ":documentation"):
+            log.debug("%s:%d: ignoring section %s", self.path, ln, key)
+
+    def units(self, ln: int, tok: list[str], raw: str) -> None:
+        """``:units``: ``mass``, ``length`` (positive numbers), ``angle deg|rad``."""
+        key = tok[0].lower()
+        if key in ("mass", "length"):
+            self.meta[key] = _num(tok[1] if len(tok) > 1 else "", f"units {key}", self.path, ln)
+            if self.meta[key] <= 0:
+                raise InputError(f"units {key} must be positive", path=self.path, line=ln)
+        elif key == "angle":
+            unit = tok[1].lower() if len(tok) > 1 else ""
+            if unit not in ("deg", "rad"):
+                raise InputError(
+                    f"expected 'angle deg' or 'angle rad', found {raw.strip()!r}", path=self.path, line=ln
+                )
+            self.meta["angle"] = unit
+        else:
+            log.debug("%s:%d: ignoring unit %s", self.path, ln, key)
+
+    def documentation(self, ln: int, tok: list[str], raw: str) -> None:
+        """``:documentation``: kept verbatim."""
+        self.meta["documentation"].append(raw.strip())
+
+    def root_line(self, ln: int, tok: list[str], raw: str) -> None:
+        """``:root``: ``order``, ``axis``, ``position``, ``orientation``."""
+        key = tok[0].lower()
+        if key == "order":
+            order = [t.upper() for t in tok[1:]]
+            bad = [t for t in order if t.lower() not in _DOF_TO_CHANNEL or t.lower() == "l"]
+            if bad or len(set(order)) != len(order):
+                raise InputError(
+                    f"expected root order tokens from TX TY TZ RX RY RZ, found {' '.join(tok[1:])!r}",
+                    path=self.path,
+                    line=ln,
+                )
+            self.root["order"] = order
+        elif key == "axis":
+            self.root["axis"] = _order(tok[1] if len(tok) > 1 else "", self.path, ln)
+        elif key in ("position", "orientation"):
+            self.root[key] = _nums(tok[1:], 3, f"root {key}", self.path, ln)
+        else:
+            raise InputError(
+                f"expected order, axis, position or orientation in :root, found {tok[0]!r}",
+                path=self.path,
+                line=ln,
+            )
+
+    def bonedata(self, ln: int, tok: list[str], raw: str) -> None:
+        """``:bonedata``: ``begin``, the bone's fields (limits may continue on the next lines), ``end``."""
+        key = tok[0].lower()
+        if key == "begin":
+            if self.current is not None:
+                raise InputError(
+                    f"'begin' inside bone {self.current.name!r}: expected 'end'", path=self.path, line=ln
+                )
+            self.current = _Bone(name="", line=ln)
+            self.pending_limits = 0
+            return
+        bone = self.current
+        if bone is None:
+            raise InputError(f"expected 'begin' in :bonedata, found {tok[0]!r}", path=self.path, line=ln)
+        if self.pending_limits:
+            _add_limits(bone, tok, self.path, ln)
+            self.pending_limits = len(bone.dofs) - len(bone.limits)
+        elif key == "end":
+            self.end_bone(bone, ln)
+        else:
+            self.bone_field(bone, ln, tok, raw)
+
+    def end_bone(self, bone: _Bone, ln: int) -> None:
+        """``end``: the bone is complete; check its name and limits and keep it."""
+        if not bone.name:
+            raise InputError("bone without a name", path=self.path, line=bone.line)
+        if bone.name in self.bones or bone.name == "root":
+            raise InputError(f"duplicate bone name {bone.name!r}", path=self.path, line=bone.line)
+        if len(bone.limits) not in (0, len(bone.dofs)):
+            raise InputError(
+                f"bone {bone.name!r}: {len(bone.limits)} limits for {len(bone.dofs)} dofs",
+                path=self.path,
+                line=ln,
+            )
+        self.bones[bone.name] = bone
+        self.bone_list.append(bone)
+        self.current = None
+
+    def bone_field(self, bone: _Bone, ln: int, tok: list[str], raw: str) -> None:
+        """One field of a bone: ``id``, ``name``, ``direction``, ``length``, ``axis``, ``dof``, ``limits``."""
+        key, path = tok[0].lower(), self.path
+        if key == "id":
+            bone.id = tok[1] if len(tok) > 1 else ""
+        elif key == "name":
+            if len(tok) < 2:
+                raise InputError("expected a bone name after 'name'", path=path, line=ln)
+            bone.name = tok[1]
+        elif key == "direction":
+            bone.direction = _nums(tok[1:], 3, "direction", path, ln)
+        elif key == "length":
+            bone.length = _nums(tok[1:], 1, "length", path, ln)[0]
+            if bone.length < 0:
+                raise InputError("bone length must not be negative", path=path, line=ln)
+        elif key == "axis":
+            bone.axis = _nums(tok[1:], 3, "axis", path, ln)
+            bone.axis_order = _order(tok[4] if len(tok) > 4 else "", path, ln)
+        elif key == "dof":
+            dofs = [t.lower() for t in tok[1:]]
+            bad = [t for t in dofs if t not in _DOF_TO_CHANNEL]
+            if bad or len(set(dofs)) != len(dofs):
+                raise InputError(
+                    f"expected dofs from rx ry rz tx ty tz l, found {' '.join(tok[1:])!r}", path=path, line=ln
+                )
+            bone.dofs = dofs
+        elif key == "limits":
+            _add_limits(bone, tok[1:], path, ln)
+            self.pending_limits = len(bone.dofs) - len(bone.limits)
+        else:
+            bone.extra.append(raw.strip())  # bodymass, cofmass, ...: kept verbatim
+
+    def hierarchy_line(self, ln: int, tok: list[str], raw: str) -> None:
+        """``:hierarchy``: ``parent child child ...`` lines between ``begin`` and ``end``."""
+        if tok[0].lower() in ("begin", "end"):
+            return
+        self.hierarchy.append((ln, tok[0], tok[1:]))
+
+    def check_complete(self, last_line: int) -> None:
+        """No bone left open, and the three sections every ASF has were there."""
+        if self.current is not None:
+            raise InputError(
+                f"file ends inside bone {self.current.name or '?'!r}: expected 'end' (truncated?)",
+                path=self.path,
+                line=last_line,
+            )
+        for what in (":root", ":bonedata", ":hierarchy"):
+            if what not in self.seen:
+                raise InputError(
+                    f"no {what} section: not an ASF file, or truncated", path=self.path, line=last_line
+                )
+
+    def tree(self) -> tuple[dict[str, str], dict[str, list[str]]]:
+        """``parent_of`` and ``children`` from ``:hierarchy``, every name checked against ``:bonedata``."""
+        children: dict[str, list[str]] = {}
+        parent_of: dict[str, str] = {}
+        for ln, par, kids in self.hierarchy:
+            if par != "root" and par not in self.bones:
+                raise InputError(
+                    f"hierarchy names bone {par!r}, which :bonedata does not define", path=self.path, line=ln
+                )
+            for k in kids:
+                if k not in self.bones:
+                    raise InputError(
+                        f"hierarchy names bone {k!r}, which :bonedata does not define",
+                        path=self.path,
+                        line=ln,
+                    )
+                if k in parent_of:
+                    raise InputError(f"bone {k!r} has two parents", path=self.path, line=ln)
+                parent_of[k] = par
+                children.setdefault(par, []).append(k)
+        return parent_of, children
+
+    def joints(self) -> list[Joint]:
+        """The root joint and one joint per bone, depth first from the root (module docstring)."""
+        parent_of, children = self.tree()
+        to_deg = 1.0 if self.meta["angle"] == "deg" else 180.0 / np.pi
+        root = self.root
+        joints = [
+            Joint(
+                "root",
+                -1,
+                np.array(root["position"]),
+                tuple(_DOF_TO_CHANNEL[t.lower()] for t in root["order"]),
+                extrinsic=True,
+                axis=np.array(root["orientation"]) * to_deg,
+                axis_order=root["axis"],
+                axis_mode="offset",
+                translation="add",
+            )
+        ]
+        index = {"root": 0}
+        segment = {"root": np.zeros(3)}
+        stack = list(reversed(children.get("root", [])))
+        while stack:
+            name = stack.pop()
+            b = self.bones[name]
+            d = np.array(b.direction)
+            norm = np.linalg.norm(d)
+            seg = d / norm * b.length if norm > 0 else np.zeros(3)
+            limits = tuple(
+                (lo * to_deg, hi * to_deg) if x.startswith("r") else (lo, hi)
+                for x, (lo, hi) in zip(b.dofs, b.limits, strict=False)
+            )
+            joints.append(
+                Joint(
+                    name,
+                    index[parent_of[name]],
+                    segment[parent_of[name]],
+                    tuple(_DOF_TO_CHANNEL[x] for x in b.dofs),
+                    seg,
+                    extrinsic=True,
+                    axis=np.array(b.axis) * to_deg,
+                    axis_order=b.axis_order,
+                    axis_mode="frame",
+                    translation="add",
+                    limits=limits,
+                )
+            )
+            index[name] = len(joints) - 1
+            segment[name] = seg
+            self.meta["ids"][name] = b.id
+            self.meta["directions"][name] = (list(b.direction), b.length)
+            if b.extra:
+                self.meta["extra"][name] = b.extra
+            stack.extend(reversed(children.get(name, [])))
+        missing = [b.name for b in self.bone_list if b.name not in index]
+        if missing:
+            raise InputError(
+                f"bone {missing[0]!r} is not connected to the root in :hierarchy",
+                path=self.path,
+                line=self.bones[missing[0]].line,
+            )
+        return joints
+
+
 def parse_asf(
     text: str, *, path: str | os.PathLike | None = None, scale: str | float | None = None
 ) -> Skeleton:
@@ -160,248 +454,10 @@ def parse_asf(
     ------
     InputError naming the file, line and what was expected.
     """
-    spath = None if path is None else os.fspath(path)
-    lines = _asf_lines(text)
-    meta: dict[str, Any] = {
-        "format": "asf",
-        "version": "1.10",
-        "name": "",
-        "mass": 1.0,
-        "length": 1.0,
-        "angle": "deg",
-        "documentation": [],
-        "ids": {},
-        "directions": {},
-        "extra": {},
-    }
-    root = {
-        "order": ["TX", "TY", "TZ", "RX", "RY", "RZ"],
-        "axis": "XYZ",
-        "position": [0.0, 0.0, 0.0],
-        "orientation": [0.0, 0.0, 0.0],
-    }
-    bones: dict[str, _Bone] = {}
-    bone_list: list[_Bone] = []
-    hierarchy: list[tuple[int, str, list[str]]] = []
-    section = None
-    current: _Bone | None = None
-    pending_limits = 0
-    seen_root = seen_bones = seen_hier = False
-    for ln, tok, raw in lines:
-        key = tok[0].lower()
-        if key.startswith(":"):
-            if current is not None:
-                raise InputError(f"bone {current.name!r} has no 'end'", path=spath, line=current.line)
-            section = key
-            if key == ":version" and len(tok) > 1:
-                meta["version"] = tok[1]
-            elif key == ":name":
-                meta["name"] = " ".join(tok[1:])
-            elif key == ":root":
-                seen_root = True
-            elif key == ":bonedata":
-                seen_bones = True
-            elif key == ":hierarchy":
-                seen_hier = True
-            elif key not in (":units", ":documentation"):
-                log.debug("%s:%d: ignoring section %s", spath, ln, key)
-            if not (key == ":units" and len(tok) > 1):
-                continue
-            tok = tok[1:]  # a unit on the same line as :units
-            key = tok[0].lower()
-        if section == ":units":
-            if key in ("mass", "length"):
-                meta[key] = _num(tok[1] if len(tok) > 1 else "", f"units {key}", spath, ln)
-                if meta[key] <= 0:
-                    raise InputError(f"units {key} must be positive", path=spath, line=ln)
-            elif key == "angle":
-                unit = tok[1].lower() if len(tok) > 1 else ""
-                if unit not in ("deg", "rad"):
-                    raise InputError(
-                        f"expected 'angle deg' or 'angle rad', found {raw.strip()!r}", path=spath, line=ln
-                    )
-                meta["angle"] = unit
-            else:
-                log.debug("%s:%d: ignoring unit %s", spath, ln, key)
-        elif section == ":documentation":
-            meta["documentation"].append(raw.strip())
-        elif section == ":root":
-            if key == "order":
-                order = [t.upper() for t in tok[1:]]
-                bad = [t for t in order if t.lower() not in _DOF_TO_CHANNEL or t.lower() == "l"]
-                if bad or len(set(order)) != len(order):
-                    raise InputError(
-                        f"expected root order tokens from TX TY TZ RX RY RZ, found {' '.join(tok[1:])!r}",
-                        path=spath,
-                        line=ln,
-                    )
-                root["order"] = order
-            elif key == "axis":
-                root["axis"] = _order(tok[1] if len(tok) > 1 else "", spath, ln)
-            elif key in ("position", "orientation"):
-                root[key] = _nums(tok[1:], 3, f"root {key}", spath, ln)
-            else:
-                raise InputError(
-                    f"expected order, axis, position or orientation in :root, found {tok[0]!r}",
-                    path=spath,
-                    line=ln,
-                )
-        elif section == ":bonedata":
-            if key == "begin":
-                if current is not None:
-                    raise InputError(
-                        f"'begin' inside bone {current.name!r}: expected 'end'", path=spath, line=ln
-                    )
-                current = _Bone(name="", line=ln)
-                pending_limits = 0
-                continue
-            if current is None:
-                raise InputError(f"expected 'begin' in :bonedata, found {tok[0]!r}", path=spath, line=ln)
-            if pending_limits:
-                _add_limits(current, tok, spath, ln)
-                pending_limits = len(current.dofs) - len(current.limits)
-                continue
-            if key == "end":
-                if not current.name:
-                    raise InputError("bone without a name", path=spath, line=current.line)
-                if current.name in bones or current.name == "root":
-                    raise InputError(f"duplicate bone name {current.name!r}", path=spath, line=current.line)
-                if len(current.limits) not in (0, len(current.dofs)):
-                    raise InputError(
-                        f"bone {current.name!r}: {len(current.limits)} limits for {len(current.dofs)} dofs",
-                        path=spath,
-                        line=ln,
-                    )
-                bones[current.name] = current
-                bone_list.append(current)
-                current = None
-            elif key == "id":
-                current.id = tok[1] if len(tok) > 1 else ""
-            elif key == "name":
-                if len(tok) < 2:
-                    raise InputError("expected a bone name after 'name'", path=spath, line=ln)
-                current.name = tok[1]
-            elif key == "direction":
-                current.direction = _nums(tok[1:], 3, "direction", spath, ln)
-            elif key == "length":
-                current.length = _nums(tok[1:], 1, "length", spath, ln)[0]
-                if current.length < 0:
-                    raise InputError("bone length must not be negative", path=spath, line=ln)
-            elif key == "axis":
-                current.axis = _nums(tok[1:], 3, "axis", spath, ln)
-                current.axis_order = _order(tok[4] if len(tok) > 4 else "", spath, ln)
-            elif key == "dof":
-                dofs = [t.lower() for t in tok[1:]]
-                bad = [t for t in dofs if t not in _DOF_TO_CHANNEL]
-                if bad or len(set(dofs)) != len(dofs):
-                    raise InputError(
-                        f"expected dofs from rx ry rz tx ty tz l, found {' '.join(tok[1:])!r}",
-                        path=spath,
-                        line=ln,
-                    )
-                current.dofs = dofs
-            elif key == "limits":
-                _add_limits(current, tok[1:], spath, ln)
-                pending_limits = len(current.dofs) - len(current.limits)
-            else:
-                current.extra.append(raw.strip())  # bodymass, cofmass, ...: kept verbatim
-        elif section == ":hierarchy":
-            if key in ("begin", "end"):
-                continue
-            hierarchy.append((ln, tok[0], tok[1:]))
-        elif section is None:
-            raise InputError(
-                f"expected an ASF keyword such as :version, found {tok[0]!r}", path=spath, line=ln
-            )
-    if current is not None:
-        raise InputError(
-            f"file ends inside bone {current.name or '?'!r}: expected 'end' (truncated?)",
-            path=spath,
-            line=lines[-1][0] if lines else 1,
-        )
-    for what, seen in ((":root", seen_root), (":bonedata", seen_bones), (":hierarchy", seen_hier)):
-        if not seen:
-            raise InputError(
-                f"no {what} section: not an ASF file, or truncated",
-                path=spath,
-                line=lines[-1][0] if lines else 1,
-            )
-    # tree
-    children: dict[str, list[str]] = {}
-    parent_of: dict[str, str] = {}
-    for ln, par, kids in hierarchy:
-        if par != "root" and par not in bones:
-            raise InputError(
-                f"hierarchy names bone {par!r}, which :bonedata does not define", path=spath, line=ln
-            )
-        for k in kids:
-            if k not in bones:
-                raise InputError(
-                    f"hierarchy names bone {k!r}, which :bonedata does not define", path=spath, line=ln
-                )
-            if k in parent_of:
-                raise InputError(f"bone {k!r} has two parents", path=spath, line=ln)
-            parent_of[k] = par
-            children.setdefault(par, []).append(k)
-    to_deg = 1.0 if meta["angle"] == "deg" else 180.0 / np.pi
-    root_chans = tuple(_DOF_TO_CHANNEL[t.lower()] for t in root["order"])
-    joints = [
-        Joint(
-            "root",
-            -1,
-            np.array(root["position"]),
-            root_chans,
-            None,
-            True,
-            np.array(root["orientation"]) * to_deg,
-            root["axis"],
-            "offset",
-            "add",
-        )
-    ]
-    index = {"root": 0}
-    segment = {"root": np.zeros(3)}
-    stack = list(reversed(children.get("root", [])))
-    while stack:
-        name = stack.pop()
-        b = bones[name]
-        d = np.array(b.direction)
-        norm = np.linalg.norm(d)
-        seg = d / norm * b.length if norm > 0 else np.zeros(3)
-        chans = tuple(_DOF_TO_CHANNEL[x] for x in b.dofs)
-        limits = tuple(
-            (lo * to_deg, hi * to_deg) if x.startswith("r") else (lo, hi)
-            for x, (lo, hi) in zip(b.dofs, b.limits, strict=False)
-        )
-        joints.append(
-            Joint(
-                name,
-                index[parent_of[name]],
-                segment[parent_of[name]],
-                chans,
-                seg,
-                True,
-                np.array(b.axis) * to_deg,
-                b.axis_order,
-                "frame",
-                "add",
-                limits,
-            )
-        )
-        index[name] = len(joints) - 1
-        segment[name] = seg
-        meta["ids"][name] = b.id
-        meta["directions"][name] = (list(b.direction), b.length)
-        if b.extra:
-            meta["extra"][name] = b.extra
-        stack.extend(reversed(children.get(name, [])))
-    missing = [b.name for b in bone_list if b.name not in index]
-    if missing:
-        raise InputError(
-            f"bone {missing[0]!r} is not connected to the root in :hierarchy",
-            path=spath,
-            line=bones[missing[0]].line,
-        )
+    reader = _AsfReader(None if path is None else os.fspath(path))
+    reader.read(_asf_lines(text))
+    joints = reader.joints()
+    meta = reader.meta
     sc = parse_length_unit(scale, "scale") if scale is not None else INCH / meta["length"]
     return Skeleton(tuple(joints), scale=sc, name=meta["name"], meta=meta)
 
@@ -686,8 +742,6 @@ def to_asf_motion(motion: Motion) -> Motion:
     """Re-express any motion with ASF/AMC semantics (module docstring); ASF motions pass unchanged."""
     if _is_asf_native(motion.skeleton):
         return motion
-    from pipeline.io.bvh import dfs_sorted, to_bvh_motion  # noqa: PLC0415
-
     bvh = to_bvh_motion(dfs_sorted(motion), order=None, units=motion.skeleton.scale)
     skel = bvh.skeleton
     n = bvh.num_frames
@@ -735,12 +789,9 @@ def to_asf_motion(motion: Motion) -> Motion:
                     -1,
                     np.zeros(3),
                     tuple(POSITION_CHANNELS) + tuple(rc),
-                    None,
-                    True,
-                    np.zeros(3),
-                    "XYZ",
-                    "offset",
-                    "add",
+                    extrinsic=True,
+                    axis_mode="offset",
+                    translation="add",
                 )
             )
             columns.extend(tv + rv)
