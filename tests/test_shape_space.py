@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.body import assets
+from pipeline.body import assets, macros, measure, rig_placement
 from pipeline.body import shape_space as ss
 from pipeline.errors import InputError
 
@@ -14,7 +14,7 @@ DEFAULT_BODY = [0.5, 0.5, 0.5, 0.5, 0.5, 0.0, 0.0, 0.0]  # MakeHuman's default h
 
 @pytest.fixture(scope="module")
 def macro(mocap_assets):
-    return ss.read_macro(mocap_assets / "targets/macrodetails/macro.json")
+    return macros.read_macro(mocap_assets / "targets/macrodetails/macro.json")
 
 
 @pytest.fixture(scope="module")
@@ -23,7 +23,7 @@ def base(mocap_assets):
 
 
 def _body(root, base, macro, props):
-    names, w = ss.population_target_weights(macro, np.array([props]))
+    names, w = macros.population_target_weights(macro, np.array([props]))
     v = base.vertices.copy()
     for name, wt in zip(names, w[0], strict=True):
         idx, d = assets.read_target(root / "targets" / name)
@@ -46,7 +46,7 @@ def test_macro_breaks_and_weights(macro):
 
 
 def test_default_human_target_weights(macro):
-    names, w = ss.population_target_weights(macro, np.array([DEFAULT_BODY]))
+    names, w = macros.population_target_weights(macro, np.array([DEFAULT_BODY]))
     got = dict(zip(names, w[0], strict=True))
     assert got["macrodetails/caucasian-female-young.target.gz"] == pytest.approx(1 / 6)
     assert got["macrodetails/universal-male-young-averagemuscle-averageweight.target.gz"] == pytest.approx(
@@ -57,20 +57,20 @@ def test_default_human_target_weights(macro):
 
 
 def test_grid_sizes_and_subset():
-    assert ss.population_grid(3).shape == (6561, 8)
-    g2 = ss.population_grid(2)
+    assert macros.population_grid(3).shape == (6561, 8)
+    g2 = macros.population_grid(2)
     assert g2.shape == (256, 8) and set(np.unique(g2[:, 0])) == {0.0, 1.0}
-    sub = ss.population_grid(3, subset=100, rng=1)
+    sub = macros.population_grid(3, subset=100, rng=1)
     assert sub.shape == (100, 8) and len(np.unique(sub, axis=0)) == 100
-    np.testing.assert_array_equal(sub, ss.population_grid(3, subset=100, rng=1))
+    np.testing.assert_array_equal(sub, macros.population_grid(3, subset=100, rng=1))
     with pytest.raises(InputError, match="subset"):
-        ss.population_grid(2, subset=1000)
+        macros.population_grid(2, subset=1000)
 
 
 def test_joint_placement_reproduces_mpfb_default_rig(mocap_assets, base, macro):
     """CUBE / MEAN placement on MakeHuman's default human lands on the rig's own default positions."""
     rig = assets.read_json(mocap_assets / "rigs/standard/rig.cmu_mb.json")
-    names, parents, _, sets = ss.rig_vertex_sets(rig, base.group_vertices)
+    names, parents, _, sets = rig_placement.rig_vertex_sets(rig, base.group_vertices)
     assert names[0] == "Hips" and all(p < i for i, p in enumerate(parents))
     w = _body(mocap_assets, base, macro, DEFAULT_BODY)
     err = [
@@ -87,12 +87,12 @@ def test_volume_against_reference_and_analytic():
         [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]], float
     )
     quads = np.array([[0, 3, 2, 1], [4, 5, 6, 7], [0, 1, 5, 4], [1, 2, 6, 5], [2, 3, 7, 6], [3, 0, 4, 7]])
-    tris = ss.quads_to_triangles(quads)
+    tris = measure.quads_to_triangles(quads)
     scaled = np.stack([v * 2.0 + 5.0, v * 0.5 - 3.0])
-    np.testing.assert_allclose(ss.mesh_volume(scaled, tris), [8.0, 0.125])
+    np.testing.assert_allclose(measure.mesh_volume(scaled, tris), [8.0, 0.125])
     rng = np.random.default_rng(0)
     jitter = v + rng.normal(0, 0.05, v.shape)
-    assert ss.mesh_volume(jitter, tris) == pytest.approx(ss.mesh_volume_reference(jitter, tris))
+    assert measure.mesh_volume(jitter, tris) == pytest.approx(measure.mesh_volume_reference(jitter, tris))
 
 
 def test_hull_perimeter_circle_and_reference():
@@ -100,20 +100,20 @@ def test_hull_perimeter_circle_and_reference():
     pts = np.c_[0.15 * np.cos(t), 0.15 * np.sin(t)]
     rng = np.random.default_rng(2)
     pts = np.concatenate([pts, rng.uniform(-0.1, 0.1, (300, 2))])  # interior points change nothing
-    assert ss.hull_perimeter(pts) == pytest.approx(2 * np.pi * 0.15, rel=1e-5)
+    assert measure.hull_perimeter(pts) == pytest.approx(2 * np.pi * 0.15, rel=1e-5)
     cloud = rng.normal(size=(200, 2))
-    assert ss.hull_perimeter(cloud) == pytest.approx(ss.hull_perimeter_reference(cloud))
+    assert measure.hull_perimeter(cloud) == pytest.approx(measure.hull_perimeter_reference(cloud))
 
 
 def test_default_human_measures_are_human(mocap_assets, base, macro):
     w = _body(mocap_assets, base, macro, DEFAULT_BODY)
     body_faces = base.group_faces("body")
     nb = int(body_faces.max()) + 1
-    w = ss.on_floor(w, nb)
+    w = measure.on_floor(w, nb)
     assert w[:nb, 2].min() == 0.0
-    tri = ss.quads_to_triangles(body_faces)
+    tri = measure.quads_to_triangles(body_faces)
     assert 1.6 < np.ptp(w[:nb, 2]) < 1.72  # MakeHuman's default is about 1.66 m
-    assert 45 < ss.mesh_volume(w[:nb], tri) * ss.BODY_DENSITY < 75
+    assert 45 < measure.mesh_volume(w[:nb], tri) * measure.BODY_DENSITY < 75
 
 
 @pytest.mark.blender
@@ -155,7 +155,7 @@ def test_small_space_pca_and_regression(small_shape_space):
     # delta-feature editing: + 10 cm of height raises the measured height by about 10 cm
     p0 = s.weights_from_features(s.feature_vector({}))
     p1 = s.edit(p0, np.array([0.10, 0, 0, 0, 0]))
-    h = [s.measure(ss.on_floor(s.vertices(p), s.n_body_vertices)[None])["height"][0] for p in (p0, p1)]
+    h = [s.measure(measure.on_floor(s.vertices(p), s.n_body_vertices)[None])["height"][0] for p in (p0, p1)]
     assert h[1] - h[0] == pytest.approx(0.10, abs=0.01)
 
 

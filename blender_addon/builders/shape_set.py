@@ -23,6 +23,7 @@ import bpy
 import numpy as np
 
 from pipeline.body import assets as mh_assets
+from pipeline.body import macros, measure
 from pipeline.body import shape_space as ss
 from pipeline.progress import Progress
 
@@ -147,8 +148,8 @@ def proxy_binding(space: ss.ShapeSpace, target_triangles: int = 2500) -> dict:
     from pipeline.body.proxy import bind_to_surface
 
     nb = space.n_body_vertices
-    full = ss.quads_to_triangles(space.faces)
-    mean = ss.on_floor(space.mean, nb)[:nb]
+    full = measure.quads_to_triangles(space.faces)
+    mean = measure.on_floor(space.mean, nb)[:nb]
     pv, pt = decimate(mean, full, target_triangles)
     tri, bary, dist = bind_to_surface(pv, mean, full)
     log.info(
@@ -160,8 +161,8 @@ def proxy_binding(space: ss.ShapeSpace, target_triangles: int = 2500) -> dict:
 def load_population_keys(assets_root: Path, properties: np.ndarray, progress: Progress | None = None):
     """Base object with the keys the population needs; returns (obj, base, names, weights)."""
     base = mh_assets.read_base_obj(assets_root / "3dobjs/base.obj")
-    macro = ss.read_macro(assets_root / "targets/macrodetails/macro.json")
-    names, weights = ss.population_target_weights(macro, properties)
+    macro = macros.read_macro(assets_root / "targets/macrodetails/macro.json")
+    names, weights = macros.population_target_weights(macro, properties)
     obj = new_base_object(base)
     add_target_keys(obj, assets_root, names, progress)
     return obj, base, names, weights
@@ -180,7 +181,7 @@ def build(
     """Generate the population in Blender, fit the shape space and write ``shape_space.npz``."""
     t0 = time.perf_counter()
     root = mh_assets.verify_assets(cache, full=False)
-    props = ss.population_grid(levels, subset=subset, rng=seed)
+    props = macros.population_grid(levels, subset=subset, rng=seed)
     obj, base, names, weights = load_population_keys(root, props, progress)
     basis, key_names, deltas = key_arrays(obj)
     if key_names != [key_name(n) for n in names]:

@@ -56,7 +56,7 @@ def features_of(settings) -> dict[str, float]:
 
 def body_from_features(space, features: dict[str, float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(vertices (V, 3), bone heads (B, 3), bone tails (B, 3)) in metres, feet on the floor."""
-    from pipeline.body.shape_space import on_floor
+    from pipeline.body.measure import on_floor
 
     f = space.feature_vector(features)
     f[:-1] = np.clip(f[:-1], space.feature_low, space.feature_high)  # stay inside the population

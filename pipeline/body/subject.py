@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pipeline.body import measure
 from pipeline.body import shape_space as ss
 from pipeline.body.mesh import BodyMesh, top_k_weights
 from pipeline.body.proxy import load_proxy
@@ -126,7 +127,7 @@ class Subject:
     @property
     def triangles(self) -> np.ndarray:
         """(2F, 3) triangles of the quads."""
-        return ss.quads_to_triangles(self.faces)
+        return measure.quads_to_triangles(self.faces)
 
     def bone_lengths(self) -> dict[str, float]:
         """Length of each skeleton bone (joint to parent), metres."""
@@ -219,7 +220,7 @@ def _group_weights(rig_weights: np.ndarray, bone_names: tuple[str, ...], joint_n
 
 def body_from_weights(space: ss.ShapeSpace, weights: np.ndarray):
     """Vertices on the floor (V_all, 3) and measured features of PCA weights (K,)."""
-    v = ss.on_floor(space.vertices(weights), space.n_body_vertices)
+    v = measure.on_floor(space.vertices(weights), space.n_body_vertices)
     m = {k: float(x[0]) for k, x in space.measure(v[None]).items()}
     return v, m
 
@@ -427,7 +428,7 @@ def subject_body_mesh(subject: Subject, *, uvs: bool = False, k: int = 4):
     idx, w = top_k_weights(weights, k)
     return BodyMesh(
         vertices=verts,
-        faces=ss.quads_to_triangles(faces),
+        faces=measure.quads_to_triangles(faces),
         skin_indices=idx,
         skin_weights=w,
         vertex_parts=parts,
