@@ -38,6 +38,7 @@ from pipeline.io.motion import (
     make_euler_continuous,
     parse_length_unit,
 )
+from pipeline.io.motion_fk import local_transforms
 from pipeline.io.text import read_text
 
 log = logging.getLogger(__name__)
@@ -422,8 +423,6 @@ def to_bvh_motion(motion: Motion, order: str | None = DEFAULT_ORDER, units: str 
     rot = trans = None
     euler: dict[int, np.ndarray] = {}
     if need_local:
-        from pipeline.io.motion_fk import local_transforms  # noqa: PLC0415
-
         rot, trans = local_transforms(skel, motion.values)
         groups: dict[str, list[int]] = {}
         for j, plan in enumerate(plans):

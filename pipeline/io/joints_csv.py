@@ -15,6 +15,7 @@ import numpy as np
 from pipeline.errors import InputError, MissingInputError
 from pipeline.io.atomic import atomic_write
 from pipeline.io.motion import Motion
+from pipeline.io.motion_fk import motion_positions
 from pipeline.validate import as_array
 
 HEADER = "frame,joint,x,y,z"
@@ -55,8 +56,6 @@ class JointPositions:
 
 def from_motion(motion: Motion) -> JointPositions:
     """FK of a motion: every joint of its skeleton, world metres."""
-    from pipeline.io.motion_fk import motion_positions  # noqa: PLC0415
-
     return JointPositions(
         tuple(motion.skeleton.names), motion_positions(motion), np.arange(motion.num_frames)
     )
