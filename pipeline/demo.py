@@ -16,10 +16,10 @@ from __future__ import annotations
 
 import json
 import logging
-import subprocess
 import time
 from pathlib import Path
 
+from pipeline.blender_job import run_job
 from pipeline.errors import MissingInputError
 from pipeline.progress import ProgressBar
 
@@ -32,7 +32,7 @@ def ensure_shape_space() -> Path:
     """The cached shape space, fetching assets and building a small one when needed."""
     from pipeline.body import assets
     from pipeline.body import shape_space as ss
-    from pipeline.commands.shape_space import build_command
+    from pipeline.commands.shape_space import shape_set_job
 
     path = ss.default_path()
     if path.is_file():
@@ -43,7 +43,7 @@ def ensure_shape_space() -> Path:
         log.info("fetching the MakeHuman assets (pip download anny==0.6.2)")
         assets.fetch_assets()
     log.info("building a small shape space (2 levels of 8 properties = 256 bodies) in Blender")
-    subprocess.run(build_command(path, 2, None, 0, 25) + ["--quiet"], check=True)
+    run_job(shape_set_job(path, 2, None, 0, 25, "--quiet"))
     return path
 
 

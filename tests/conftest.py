@@ -22,10 +22,9 @@ def small_shape_space(mocap_assets):
 
     Cached beside the assets as ``shape_space_grid2.npz``; rebuilt when missing or of an older format.
     """
-    import subprocess
-
+    from pipeline.blender_job import run_job
     from pipeline.body import shape_space as ss
-    from pipeline.commands.shape_space import build_command
+    from pipeline.commands.shape_space import shape_set_job
 
     path = mocap_assets.parent / f"shape_space_grid{SMALL_GRID}_v{ss.FORMAT_VERSION}.npz"
     try:
@@ -34,6 +33,5 @@ def small_shape_space(mocap_assets):
             return space
     except (FileNotFoundError, ValueError):
         pass
-    cmd = build_command(path, SMALL_GRID, None, 0, 25) + ["--quiet", "--cache", str(mocap_assets.parent)]
-    subprocess.run(cmd, check=True)
+    run_job(shape_set_job(path, SMALL_GRID, None, 0, 25, "--quiet", "--cache", str(mocap_assets.parent)))
     return ss.load(path)

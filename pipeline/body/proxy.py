@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pipeline.blender_job import BlenderJob, run_job
 from pipeline.errors import InputError, MissingInputError
 from pipeline.io.atomic import atomic_save
 
@@ -274,25 +275,9 @@ def load_proxy(folder: str | os.PathLike) -> Proxy:
 
 
 def export_blend(subject_folder: str | os.PathLike, *, auto_weights: bool = False) -> Path:
-    """Write ``SUBJECT/subject.blend`` (mesh, UVs, cmu_mb armature, weights) with Blender as a subprocess."""
-    import subprocess
-    import sys
-
+    """Write ``SUBJECT/subject.blend`` (mesh, UVs, cmu_mb armature, weights) with a Blender job."""
     folder = Path(subject_folder)
-    cmd = [
-        sys.executable,
-        "-m",
-        "blender_addon.builders.rig",
-        str(folder),
-        "--out",
-        str(folder / "subject.blend"),
-    ]
-    if auto_weights:
-        cmd.append("--auto-weights")
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if proc.returncode != 0:
-        tail = (proc.stderr or proc.stdout).strip().splitlines()
-        raise InputError(
-            f"Blender could not write the .blend ({tail[-1] if tail else proc.returncode})", path=folder
-        )
-    return folder / "subject.blend"
+    out = folder / "subject.blend"
+    args = [str(folder), "--out", str(out)] + (["--auto-weights"] if auto_weights else [])
+    run_job(BlenderJob(f"writing {out}", "blender_addon.builders.rig", tuple(args)))
+    return out

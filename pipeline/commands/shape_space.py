@@ -1,18 +1,18 @@
 """``mocap shape-space build``: generate MakeHuman bodies in Blender and fit the PCA shape space.
 
-The Blender part runs as a subprocess of this Python (``python -m blender_addon.builders.shape_set``,
-bpy as a module), so ``pipeline`` itself never imports bpy. The result is cached in
-``$MOCAP_CACHE/shape_space.npz`` and rebuilt only when asked (``--force`` or a new ``--out``).
+The Blender part is a Blender job (:mod:`pipeline.blender_job`: ``python -m
+blender_addon.builders.shape_set``, bpy as a module), so ``pipeline`` itself never imports bpy. The
+result is cached in ``$MOCAP_CACHE/shape_space.npz`` and rebuilt only when asked (``--force`` or a new
+``--out``).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import subprocess
-import sys
 from pathlib import Path
 
+from pipeline.blender_job import BlenderJob, run_job
 from pipeline.body import assets
 from pipeline.body import shape_space as ss
 from pipeline.errors import InputError
@@ -28,24 +28,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--force", action="store_true", help="rebuild even if the output exists")
 
 
-def build_command(out: Path, grid: int, subset: int | None, seed: int, components: int) -> list[str]:
-    """The subprocess that runs the Blender builder with bpy as a module."""
-    cmd = [
-        sys.executable,
-        "-m",
-        "blender_addon.builders.shape_set",
-        "--grid",
-        str(grid),
-        "--seed",
-        str(seed),
-        "--components",
-        str(components),
-        "--out",
-        str(out),
-    ]
+def shape_set_job(
+    out: Path, grid: int, subset: int | None, seed: int, components: int, *extra: str
+) -> BlenderJob:
+    """The Blender job that builds the shape space into ``out`` (``extra``: more builder arguments)."""
+    args = ["--grid", str(grid), "--seed", str(seed), "--components", str(components), "--out", str(out)]
     if subset is not None:
-        cmd += ["--subset", str(subset)]
-    return cmd
+        args += ["--subset", str(subset)]
+    return BlenderJob("shape space build", "blender_addon.builders.shape_set", (*args, *extra))
 
 
 def run(args: argparse.Namespace) -> int:
@@ -60,9 +50,7 @@ def run(args: argparse.Namespace) -> int:
     if out.is_file() and not args.force:
         print(f"shape space already built: {out} (use --force to rebuild)")
         return 0
-    proc = subprocess.run(build_command(out, args.grid, args.subset, args.seed, args.components))
-    if proc.returncode != 0:
-        return 2
+    run_job(shape_set_job(out, args.grid, args.subset, args.seed, args.components))
     space = ss.load(out)
     info = space.info
     print(

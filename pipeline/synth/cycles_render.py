@@ -18,12 +18,9 @@ frames (:attr:`CyclesSettings.alpha_frames`) to check that the two agree (IoU, r
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import logging
 import shutil
-import subprocess
-import sys
 import tempfile
 import time
 from collections.abc import Sequence
@@ -33,9 +30,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from pipeline.blender_job import BlenderJob, bpy_available, run_job
 from pipeline.camera.model import Camera
 from pipeline.errors import InputError
-from pipeline.progress import Progress, report
+from pipeline.progress import Progress
 from pipeline.render.raster import render_visibility
 from pipeline.render.scene import project_vertices
 from pipeline.validate import as_rng
@@ -80,7 +78,7 @@ class CyclesSettings:
 
 def cycles_available() -> bool:
     """Whether this interpreter can run the Blender side (bpy importable as a module)."""
-    return importlib.util.find_spec("bpy") is not None
+    return bpy_available()
 
 
 def room_colours(rng: np.random.Generator | int | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -138,35 +136,16 @@ def run_blender(job: dict[str, np.ndarray], out: Path, *, timeout_s: float | Non
     """Run the Blender side on ``job`` (arrays as :mod:`blender_addon.synth_cycles` documents them).
 
     Returns the timing record the script writes (seconds per plate, per image, per coverage image).
-    Raises RuntimeError with the end of Blender's error output when the subprocess fails.
+    Raises :class:`pipeline.blender_job.BlenderJobError` (a ``RuntimeError``) with Blender's last error
+    line when the job fails or runs past ``timeout_s``.
     """
     if not cycles_available():
         raise InputError("the Cycles renderer needs bpy (pip install bpy==5.0.1)", field="renderer")
     out.mkdir(parents=True, exist_ok=True)
     job_path = out / "job.npz"
     np.savez(job_path, **job)
-    cmd = [sys.executable, "-m", SCRIPT_MODULE, str(job_path), str(out)]
-    log.info("running %s", " ".join(cmd))
-    t0 = time.perf_counter()
-    with tempfile.TemporaryFile("w+") as err:
-        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err, text=True, bufsize=1)
-        try:
-            assert proc.stdout is not None
-            for line in proc.stdout:
-                if line.startswith("MOCAP_PROGRESS"):
-                    _, done, total = line.split()
-                    report(progress, int(done), int(total), "rendering (Cycles)")
-                if timeout_s is not None and time.perf_counter() - t0 > timeout_s:
-                    raise TimeoutError(f"Cycles rendering took over {timeout_s:g} s")
-            proc.wait(timeout=None if timeout_s is None else max(1.0, timeout_s - (time.perf_counter() - t0)))
-        except BaseException:
-            proc.kill()
-            proc.wait()
-            raise
-        if proc.returncode != 0:
-            err.seek(0)
-            tail = err.read()[-2000:]
-            raise RuntimeError(f"Blender (Cycles) failed with exit status {proc.returncode}:\n{tail}")
+    run_job(BlenderJob("Cycles rendering", SCRIPT_MODULE, (str(job_path), str(out))), progress=progress,
+            progress_message="rendering (Cycles)", timeout_s=timeout_s)  # fmt: skip
     return json.loads((out / "timing.json").read_text(encoding="utf-8"))
 
 
