@@ -22,10 +22,11 @@ from pathlib import Path
 from pipeline.blender_job import run_job
 from pipeline.errors import MissingInputError
 from pipeline.progress import ProgressBar
+from pipeline.resources import asset_path
 
 log = logging.getLogger(__name__)
 
-DEMO_CLIP = Path(__file__).resolve().parents[1] / "assets" / "demo" / "walk_12_01.bvh"
+DEMO_CLIP = asset_path("demo", "walk_12_01.bvh")
 
 
 def ensure_shape_space() -> Path:

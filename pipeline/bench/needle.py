@@ -24,6 +24,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from pipeline.resources import asset_path
+
 log = logging.getLogger(__name__)
 
 
@@ -108,7 +110,7 @@ def _demo_session(folder: Path) -> Path:
     from pipeline.synth.cameras import RingRig
     from pipeline.synth.session import SynthConfig, make_session
 
-    clip = Path(__file__).resolve().parents[2] / "assets" / "demo" / "walk_12_01.bvh"
+    clip = asset_path("demo", "walk_12_01.bvh")
     config = SynthConfig(frames=1, rig=RingRig(size=(320, 240)))
     return make_session(read_bvh(clip), folder / "session", config=config, clip_name=clip.name)
 

@@ -24,11 +24,12 @@ import numpy as np
 
 from pipeline.body.skeleton import BodySkeleton
 from pipeline.errors import InputError, MissingInputError
+from pipeline.resources import asset_path
 from pipeline.validate import as_rng
 
 log = logging.getLogger(__name__)
 
-DEFAULT_LIMITS_PATH = Path(__file__).resolve().parents[2] / "assets" / "joint_limits.toml"
+DEFAULT_LIMITS_PATH = asset_path("joint_limits.toml")
 
 
 def _last_dim(poses: object, d: int, name: str = "poses") -> np.ndarray:

@@ -44,10 +44,11 @@ import numpy as np
 
 from pipeline.body import rotations as rot
 from pipeline.errors import InputError, MissingInputError
+from pipeline.resources import asset_path
 
 log = logging.getLogger(__name__)
 
-DEFAULT_SKELETON_PATH = Path(__file__).resolve().parents[2] / "assets" / "skeleton.toml"
+DEFAULT_SKELETON_PATH = asset_path("skeleton.toml")
 N_BASE_DOFS = 25
 OPTIONAL_GROUPS = ("spine", "wrists", "ankles")
 EVALUATION_JOINTS = (
