@@ -29,15 +29,30 @@ def test_ciede2000_matches_sharma_table_to_1e4(sharma):
     np.testing.assert_allclose(C.delta_e_ciede2000(b, a), got, atol=1e-12)
 
 
-def test_ciede2000_agrees_with_skimage_except_the_180_degree_ties(sharma):
-    # pairs 9-14 have hue angles exactly 180 degrees apart; skimage's float rounding puts pair 10 in
-    # the other branch (7.2195 instead of the published 7.1792); everywhere else the two agree.
+def _turn_hue(lab: np.ndarray, angle: float) -> np.ndarray:
+    """``lab`` (N, 3) with its a*b* plane turned by ``angle`` radians: same L* and chroma, hue moved."""
+    c, s = np.cos(angle), np.sin(angle)
+    out = np.array(lab, dtype=np.float64)
+    out[:, 1], out[:, 2] = c * lab[:, 1] - s * lab[:, 2], s * lab[:, 1] + c * lab[:, 2]
+    return out
+
+
+def test_ciede2000_agrees_with_skimage_away_from_the_180_degree_ties(sharma):
+    """Where the hues of a pair are exactly 180 degrees apart (Sharma's pairs 10 and 14) the mean hue
+    has two values and CIEDE2000 jumps between them; which one a library lands on depends on the last
+    bit of its trigonometry (numpy's SIMD code differs between CPUs). So skimage must agree to 1e-9
+    everywhere else, and at a tie give one of the two one-sided limits, either one."""
     a, b, expected = sharma
-    sk = skc.deltaE_ciede2000(a, b)
-    ties = np.zeros(34, bool)
-    ties[8:14] = True
-    np.testing.assert_allclose(C.delta_e_ciede2000(a, b)[~ties], sk[~ties], atol=1e-9)
-    assert np.abs(sk - expected).max() > 0.01  # the tie skimage gets wrong, so the test above means something
+    ours, sk = C.delta_e_ciede2000(a, b), skc.deltaE_ciede2000(a, b)
+    below = C.delta_e_ciede2000(a, _turn_hue(b, -1e-7))
+    above = C.delta_e_ciede2000(a, _turn_hue(b, 1e-7))
+    ties = np.abs(above - below) > 1e-3  # a 1e-7 rad turn of one hue crosses the branch cut
+    assert (np.flatnonzero(ties) + 1).tolist() == [10, 14]
+    np.testing.assert_allclose(ours[~ties], sk[~ties], atol=1e-9)
+    for i in np.flatnonzero(ties):
+        limits = (below[i], above[i])
+        assert min(abs(expected[i] - x) for x in limits) < 1e-4, f"pair {i + 1}: Sharma is neither limit"
+        assert min(abs(sk[i] - x) for x in limits) < 1e-4, f"pair {i + 1}: skimage {sk[i]} vs {limits}"
 
 
 def test_ciede2000_random_pairs_agree_with_skimage():
