@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from shared_folder import SHARED_DATA, needs_shared
 
 from pipeline.errors import InputError, MissingInputError
 from pipeline.io.asf_amc import (
@@ -27,11 +28,11 @@ from pipeline.io.bvh import format_bvh, parse_bvh
 from pipeline.io.motion_fk import forward_kinematics, forward_kinematics_reference, motion_positions
 
 REPO = Path(__file__).resolve().parents[1]
-DATA = REPO.parent / "shared" / "data"
+DATA = SHARED_DATA
 CMU = DATA / "cmu"
 GOLDEN = REPO / "tests" / "data" / "motion"
 
-needs_data = pytest.mark.skipif(not DATA.is_dir(), reason="../shared/data not present")
+needs_data = needs_shared()
 
 
 def _module(path: Path, name: str):

@@ -10,16 +10,19 @@ from __future__ import annotations
 import json
 
 import cv2
+from shared_folder import SHARED_DATA, needs_shared
 
 from pipeline.cli import main
 
 
+@needs_shared("cmu/12_01.bvh")  # the benchmark's walk_A clip
 def test_bench_sessions_raster_builds_then_reuses_the_cache(small_shape_space, mocap_assets, tmp_path):
     from pipeline.body import shape_space as ss
 
     space = mocap_assets.parent / f"shape_space_grid2_v{ss.FORMAT_VERSION}.npz"
     args = ["bench", "sessions", "--renderer", "raster", "--frames", "2", "--size", "160x120",
-            "--only", "walk_A", "--cache", str(tmp_path / "cache"), "--shape-space", str(space)]
+            "--only", "walk_A", "--cache", str(tmp_path / "cache"), "--shape-space", str(space),
+            "--data", str(SHARED_DATA / "cmu")]
     assert main(args + ["--json", str(tmp_path / "a.json")]) == 0
     first = json.loads((tmp_path / "a.json").read_text())
     (row,) = first["sessions"]

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from shared_folder import SHARED_DATA, needs_shared, shared_file
 
 pytestmark = pytest.mark.blender
 bpy = pytest.importorskip("bpy")
@@ -21,7 +22,7 @@ bpy = pytest.importorskip("bpy")
 import blender_addon  # noqa: E402
 from blender_addon import adapters, backend, rigdata  # noqa: E402
 
-DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+DATA = SHARED_DATA
 ROT = ("Zrotation", "Xrotation", "Yrotation")
 
 
@@ -297,7 +298,7 @@ def test_export_bvh_and_asf_amc_round_trip(scene, tmp_path):
             assert np.abs(fk[:, k] - heads[:, j]).max() < 1e-3, name
 
 
-@pytest.mark.skipif(not (DATA / "cmu" / "01_01.amc").is_file(), reason="needs ../shared/data/cmu")
+@needs_shared("cmu/01_01.amc")
 def test_cmu_asf_amc_slice_imports_and_plays(scene):
     from pipeline.io.asf_amc import read_amc
     from pipeline.io.motion_fk import forward_kinematics
@@ -314,7 +315,7 @@ def test_cmu_asf_amc_slice_imports_and_plays(scene):
     assert np.linalg.norm(heads[-1] - heads[0], axis=-1).max() > 0.05  # it moves
 
 
-@pytest.mark.skipif(not (DATA / "cmu" / "12_01.bvh").is_file(), reason="needs ../shared/data/cmu")
+@needs_shared("cmu/12_01.bvh")
 def test_cmu_bvh_imports_and_plays(scene):
     from pipeline.io.bvh import read_bvh
     from pipeline.io.motion_fk import forward_kinematics
@@ -586,7 +587,7 @@ def test_subject_sliders_reshape_the_mesh_live(scene, small_shape_space, mocap_a
 POSE2SIM = DATA / "capture" / "pose2sim_demo"
 
 
-@pytest.mark.skipif(not (POSE2SIM / "videos").is_dir(), reason="needs ../shared/data/capture/pose2sim_demo")
+@needs_shared("capture/pose2sim_demo/videos")
 def test_real_pose2sim_session_opens_with_videos(scene):
     """Qualisys calibration + mp4 videos of a real capture: 4 cameras looking at the volume."""
     from pipeline.camera.importers import load_calibration
@@ -716,14 +717,14 @@ def tiny_session(tmp_path_factory, small_shape_space, mocap_assets):
     space = mocap_assets.parent / f"shape_space_grid2_v{ss.FORMAT_VERSION}.npz"
     assert cli.main(["-q", "subject", "make", "--features", "height=1.75", "--out", str(root / "subject"),
                      "--shape-space", str(space)]) == 0
-    assert cli.main(["-q", "synth", str(DATA / "cmu" / "12_01.bvh"), "--out", str(root / "session"),
+    assert cli.main(["-q", "synth", str(shared_file("cmu/12_01.bvh")), "--out", str(root / "session"),
                      "--cameras", "2", "--size", "80x60", "--frames", "3",
                      "--subject", str(root / "subject")]) == 0
     return root
 
 
 @pytest.mark.slow  # ~1.5 min here: an init and three tracker runs (subprocesses compiling numba kernels)
-@pytest.mark.skipif(not (DATA / "cmu" / "12_01.bvh").is_file(), reason="needs ../shared/data/cmu")
+@needs_shared("cmu/12_01.bvh")
 def test_track_operator_and_batch_script_end_to_end(scene, tiny_session, mocap_assets, tmp_path):
     """Session -> cameras, subject folder -> rigged mesh, Track (mocap track subprocess) -> animated subject;
     then Resume; then scripts/track.py in-process with --blend."""

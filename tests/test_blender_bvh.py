@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from shared_folder import SHARED_DATA
 
 pytestmark = pytest.mark.blender
 bpy = pytest.importorskip("bpy")
@@ -23,7 +24,7 @@ from pipeline.io.bvh import read_bvh, write_bvh  # noqa: E402
 from pipeline.io.motion_fk import forward_kinematics  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
-DATA = REPO.parent / "shared" / "data"
+DATA = SHARED_DATA
 DEMO = REPO / "assets" / "demo" / "walk_12_01.bvh"
 TOL = 1e-3  # metres: the 1 mm
 

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from shared_folder import SHARED_DATA, needs_shared
 
 from pipeline.errors import InputError, MissingInputError
 from pipeline.io.bvh import format_bvh, parse_bvh, parse_bvh_reference, read_bvh, write_bvh
@@ -22,7 +23,7 @@ from pipeline.io.motion_fk import (
 )
 
 REPO = Path(__file__).resolve().parents[1]
-DATA = REPO.parent / "shared" / "data"
+DATA = SHARED_DATA
 GOLDEN = REPO / "tests" / "data" / "motion"
 
 # file -> (frames, joints, channels, fps)
@@ -46,7 +47,7 @@ REAL_BVH = {
     "cmu/131_01_3dsmax_naming.bvh": (994, 31, 96, 120.0),
 }
 
-needs_data = pytest.mark.skipif(not DATA.is_dir(), reason="../shared/data not present")
+needs_data = needs_shared()
 
 
 def _load_golden_module():

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from shared_folder import SHARED_DATA, needs_shared
 
 from pipeline.cli import main
 from pipeline.io.asf_amc import read_amc
@@ -16,12 +17,12 @@ from pipeline.io.joints_csv import read_joints_csv
 from pipeline.io.motion_fk import motion_positions
 
 REPO = Path(__file__).resolve().parents[1]
-DATA = REPO.parent / "shared" / "data"
+DATA = SHARED_DATA
 CMU = DATA / "cmu"
 DEMO = REPO / "assets" / "demo" / "walk_12_01.bvh"
 GOLDEN = REPO / "tests" / "data" / "motion"
 
-needs_data = pytest.mark.skipif(not DATA.is_dir(), reason="../shared/data not present")
+needs_data = needs_shared()
 
 
 def test_demo_clip_is_a_short_cm_walk_with_attribution():
@@ -155,7 +156,8 @@ def test_bench_io_runs_and_reports_ratios(tmp_path, capsys):
     pytest.importorskip("bvhio")
     out = tmp_path / "io.json"
     assert (
-        main(["bench", "io", "--poses", "300", "--loop-poses", "10", "--repeat", "1", "--json", str(out)])
+        main(["bench", "io", "--poses", "300", "--loop-poses", "10", "--repeat", "1", "--json", str(out),
+              "--data", str(DATA / "cmu")])
         == 0
     )
     import json

@@ -6,13 +6,13 @@ import csv
 import dataclasses
 import itertools
 from collections import defaultdict
-from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from shared_folder import SHARED_DATA, needs_shared
 
 from pipeline.camera.calibration import Calibration, read_calibration, write_calibration
 from pipeline.camera.importers import (
@@ -25,11 +25,13 @@ from pipeline.camera.importers import (
 from pipeline.camera.model import Camera, triangulate
 from pipeline.errors import InputError, MissingInputError
 
-DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "capture"
+DATA = SHARED_DATA / "capture"
 QCA = DATA / "pose2sim_demo" / "calibration" / "Calib.qca.txt"
 CALISCOPE = DATA / "caliscope_4cam" / "camera_array.toml"
 
-needs_data = pytest.mark.skipif(not QCA.exists() or not CALISCOPE.exists(), reason="shared data not present")
+needs_data = needs_shared(
+    "capture/pose2sim_demo/calibration/Calib.qca.txt", "capture/caliscope_4cam/camera_array.toml"
+)
 
 
 @needs_data

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from shared_folder import shared_file
 
 from pipeline.body.loader import load_body
 from pipeline.body.needle_fit import fit_needle_subject
@@ -16,14 +17,12 @@ from pipeline.synth.session import SynthConfig, make_session
 from pipeline.track.run import track_session
 from pipeline.track.tracker import TrackConfig
 
-DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
-
 
 @pytest.fixture(scope="module")
 def session(tmp_path_factory):
     out = tmp_path_factory.mktemp("needle") / "walk"
     config = SynthConfig(frames=2, start=20, rig=RingRig(size=(200, 150)), seed=3)
-    return make_session(read_bvh(DATA / "cmu" / "12_01.bvh"), out, config=config)
+    return make_session(read_bvh(shared_file("cmu/12_01.bvh")), out, config=config)
 
 
 @pytest.fixture(scope="module")

@@ -8,18 +8,17 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from shared_folder import SHARED_DATA, needs_shared
 
 from pipeline.camera.calibration import Calibration, write_calibration
 from pipeline.camera.model import Camera
 from pipeline.errors import InputError, MissingInputError
 from pipeline.io.session import Session, estimate_background
 
-DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "capture"
+DATA = SHARED_DATA / "capture"
 POSE2SIM = DATA / "pose2sim_demo"
 CALISCOPE = DATA / "caliscope_4cam"
-needs_data = pytest.mark.skipif(
-    not POSE2SIM.exists() or not CALISCOPE.exists(), reason="shared data not present"
-)
+needs_data = needs_shared("capture/pose2sim_demo", "capture/caliscope_4cam")
 
 W, H = 64, 48
 

@@ -16,11 +16,11 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
+from shared_folder import shared_file
 
 from pipeline.camera.calibration import read_calibration
 from pipeline.camera.model import Camera
@@ -44,8 +44,6 @@ pytestmark = [
     pytest.mark.skipif(not cycles_available(), reason="bpy is not installed"),
 ]
 
-DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
-WALK = DATA / "cmu" / "12_01.bvh"
 
 
 def _sphere(centre: np.ndarray, radius: float, n_lat: int = 12, n_lon: int = 24):
@@ -110,7 +108,7 @@ def cycles_session(tmp_path_factory):
         frames=1, start=12, rig=RingRig(count=2, size=(160, 120)), renderer="cycles", seed=5,
         cycles=CyclesSettings(samples=2, alpha_frames=(0,)),
     )
-    make_session(read_bvh(WALK), out, config=config, clip_name="12_01.bvh")
+    make_session(read_bvh(shared_file("cmu/12_01.bvh")), out, config=config, clip_name="12_01.bvh")
     return out
 
 

@@ -1,9 +1,9 @@
 """Retargeting CMU clips onto the 25-DOF skeleton, and the virtual camera ring."""
 
-from pathlib import Path
 
 import numpy as np
 import pytest
+from shared_folder import shared_file
 
 from pipeline.body.kinematics import joint_positions
 from pipeline.body.limits import load_joint_limits
@@ -15,12 +15,10 @@ from pipeline.io.motion_fk import motion_positions
 from pipeline.synth.cameras import RingRig
 from pipeline.synth.retarget import BONES, map_joints, resample, retarget
 
-DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
-
 
 @pytest.fixture(scope="module")
 def walk():
-    return resample(read_bvh(DATA / "cmu" / "12_01.bvh"), 30.0).frames(20, 32)
+    return resample(read_bvh(shared_file("cmu/12_01.bvh")), 30.0).frames(20, 32)
 
 
 def _unit(v):
@@ -49,7 +47,7 @@ def test_retarget_reproduces_limb_directions(walk):
 
 
 def test_resample_keeps_duration(walk):
-    clip = read_bvh(DATA / "cmu" / "12_01.bvh")
+    clip = read_bvh(shared_file("cmu/12_01.bvh"))
     r = resample(clip, 30.0)
     assert r.fps == pytest.approx(30.0)
     assert abs((r.num_frames - 1) / 30.0 - (clip.num_frames - 1) / clip.fps) < 1 / 30.0

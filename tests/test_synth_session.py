@@ -1,10 +1,10 @@
 """Synthetic sessions (issue #6): ground truth agrees with the pictures, and runs are reproducible."""
 
-from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
+from shared_folder import SHARED_DATA, needs_shared
 
 from pipeline.camera.calibration import read_calibration
 from pipeline.cli import main
@@ -16,8 +16,8 @@ from pipeline.io.session import Session
 from pipeline.synth.cameras import RingRig
 from pipeline.synth.session import SynthConfig, make_session
 
-DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
-WALK = DATA / "cmu" / "12_01.bvh"
+WALK = SHARED_DATA / "cmu" / "12_01.bvh"
+pytestmark = needs_shared("cmu/12_01.bvh")
 
 
 @pytest.fixture(scope="module")

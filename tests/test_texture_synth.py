@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from shared_folder import SHARED_DATA, needs_shared, shared_file
 
 from pipeline.body import proxy as px
 from pipeline.body import subject as subj
@@ -26,8 +27,7 @@ from pipeline.texture.session import load_cases, load_texture
 sys.path.insert(0, str(Path(__file__).parent))
 from texture_helpers import true_points_colours, true_texel_colours  # noqa: E402
 
-DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
-WALK = DATA / "cmu" / "12_01.bvh"
+DATA = SHARED_DATA
 
 
 def _subject(space, folder: Path) -> Path:
@@ -40,7 +40,8 @@ def _subject(space, folder: Path) -> Path:
 def _session(tmp: Path, space, size: str, frames: int) -> tuple[Path, Path]:
     subject = _subject(space, tmp / "made")
     session = tmp / "session"
-    rc = main(["synth", str(WALK), "--out", str(session), "--subject", str(subject), "--size", size,
+    walk = shared_file("cmu/12_01.bvh")
+    rc = main(["synth", str(walk), "--out", str(session), "--subject", str(subject), "--size", size,
                "--frames", str(frames), "--start", "20", "--seed", "5"])  # fmt: skip
     assert rc == 0
     return session, session / "gt" / "subject"
@@ -158,7 +159,7 @@ POSE2SIM = DATA / "capture" / "pose2sim_demo"
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(not POSE2SIM.is_dir(), reason="no Pose2Sim capture")
+@needs_shared("capture/pose2sim_demo")
 def test_real_capture_videos_and_estimated_backgrounds(small_shape_space, tmp_path):
     """The real Pose2Sim capture: videos, cameras cropped by the codec, no clean plates.
 

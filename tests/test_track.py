@@ -1,9 +1,9 @@
 """Tracking (issue #7): outputs, resume = uninterrupted run, refusals before any work, accuracy."""
 
-from pathlib import Path
 
 import numpy as np
 import pytest
+from shared_folder import shared_file
 
 from pipeline.body.loader import load_body
 from pipeline.cli import main
@@ -16,7 +16,6 @@ from pipeline.synth.session import SynthConfig, make_session
 from pipeline.track.run import track_session
 from pipeline.track.tracker import TrackConfig
 
-DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 SMALL = TrackConfig(particles=40, layers=5, long_side=200, seed=1)
 
 
@@ -24,7 +23,7 @@ SMALL = TrackConfig(particles=40, layers=5, long_side=200, seed=1)
 def session(tmp_path_factory):
     out = tmp_path_factory.mktemp("track") / "walk"
     config = SynthConfig(frames=4, start=20, rig=RingRig(size=(200, 150)), seed=2)
-    return make_session(read_bvh(DATA / "cmu" / "12_01.bvh"), out, config=config)
+    return make_session(read_bvh(shared_file("cmu/12_01.bvh")), out, config=config)
 
 
 @pytest.fixture(scope="module")
@@ -170,7 +169,7 @@ def test_apparent_height_of_a_jump(tmp_path):
     from pipeline.track.run import open_session
 
     config = SynthConfig(frames=21, start=390, rig=RingRig(size=(320, 240)), seed=3)
-    path = make_session(read_bvh(DATA / "cmu" / "01_01.bvh"), tmp_path / "jump", config=config)
+    path = make_session(read_bvh(shared_file("cmu/01_01.bvh")), tmp_path / "jump", config=config)
     truth = json.loads((path / "gt" / "subject.json").read_text())["measured_height_m"]
     observer = Observer(open_session(path), ObservationConfig(long_side=240))
     obs = observer.observe(0, colour=False)
