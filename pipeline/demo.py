@@ -9,7 +9,8 @@
 5. the walk tracked frame by frame (``mocap track``) and exported as BVH / ASF-AMC / joints.csv;
 6. the result evaluated against the ground truth (``mocap evaluate``).
 
-``quick=True`` uses the asset-free capsule body and small budgets (tests, first look).
+``quick=True`` uses the asset-free capsule body and small budgets (tests, first look). The stages and
+the evaluation table go to this module's logger (INFO, shown by the CLI by default).
 """
 
 from __future__ import annotations
@@ -83,14 +84,14 @@ def run_demo(out: Path, *, quick: bool = False, frames: int | None = None, seed:
     if not quick:
         body, render = make_performer(out / "performer")
     if not (session / "calibration.toml").is_file():
-        print(f"[1/4] synthesising the demo session ({n_frames} frames, 4 cameras {size[0]}x{size[1]})")
+        log.info("[1/4] synthesising the demo session (%d frames, 4 cameras %dx%d)", n_frames, *size)
         make_session(
             read_bvh(DEMO_CLIP), session, body=body, render_body=render,
             config=SynthConfig(frames=n_frames, rig=RingRig(size=size), seed=seed),
             clip_name=DEMO_CLIP.name, progress=ProgressBar("synth", unit="frames"),
         )  # fmt: skip
     subject = out / "subject"
-    print("[2/4] fitting the subject's shape and first pose (mocap init)")
+    log.info("[2/4] fitting the subject's shape and first pose (mocap init)")
     init_cfg = (
         InitConfig(particles=30, layers=5, fit_shape=False, refine_evals=6000, refine_restarts=1, seed=seed)
         if quick
@@ -98,7 +99,7 @@ def run_demo(out: Path, *, quick: bool = False, frames: int | None = None, seed:
     )
     summary = run_init(session, subject, body="capsule" if quick else "pca", config=init_cfg,
                        progress=ProgressBar("init", unit="stages"))  # fmt: skip
-    print("[3/4] tracking (mocap track)")
+    log.info("[3/4] tracking (mocap track)")
     track_cfg = (
         TrackConfig(particles=100, layers=10, popsize=30, long_side=200, seed=seed)
         if quick
@@ -107,11 +108,11 @@ def run_demo(out: Path, *, quick: bool = False, frames: int | None = None, seed:
     tracked = out / "tracked"
     report = track_session(session, subject, tracked, track_cfg, overlay=True,
                            progress=ProgressBar("track", unit="frames"))  # fmt: skip
-    print("[4/4] evaluating against the ground truth (mocap evaluate)")
+    log.info("[4/4] evaluating against the ground truth (mocap evaluate)")
     pred = read_joints_csv(tracked / "joints.csv")
     gt = read_joints_csv(session / "gt" / "joints.csv")
     result = mpjpe(pred.positions, pred.frames, pred.names, gt.positions, gt.frames, gt.names)
-    print(format_table(result))
+    log.info("%s", format_table(result))
     doc = {
         "session": str(session),
         "subject": str(subject),
