@@ -61,7 +61,7 @@ from pipeline.body.needle import (
 )
 from pipeline.body.skeleton import BodySkeleton, load_skeleton
 from pipeline.body.skinning import skin_mesh
-from pipeline.camera.model import Camera
+from pipeline.camera.model import Camera, common_size
 from pipeline.errors import InputError
 from pipeline.progress import Progress, report
 from pipeline.render.raster import render_labels, render_silhouette
@@ -176,10 +176,7 @@ class PosedNeedles:
         self.cameras = list(cameras)
         if not self.cameras:
             raise InputError("no cameras given", field="cameras")
-        sizes = {tuple(c.size) for c in self.cameras}
-        if len(sizes) != 1:
-            raise InputError(f"all views must share one image size, got {sorted(sizes)}", field="cameras")
-        self.size = self.cameras[0].size
+        self.size = common_size(self.cameras)
         pose = layout.skeleton.check_poses(pose, "pose")[:1]
         idx, w = layout.skin(weights)
 

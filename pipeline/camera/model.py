@@ -518,6 +518,19 @@ def project_reference(camera: Camera, point: Sequence[float]) -> tuple[float, fl
     return (K[0][0] * xd + K[0][1] * yd + K[0][2], K[1][1] * yd + K[1][2])
 
 
+def common_size(cameras: Sequence[Camera], field: str = "cameras") -> tuple[int, int]:
+    """The image size ``(width, height)`` that all ``cameras`` share.
+
+    Raises InputError naming ``field`` when they do not (renderers and likelihoods draw every view
+    into one buffer shape).
+    """
+    sizes = {tuple(c.size) for c in cameras}
+    if len(sizes) != 1:
+        raise InputError(f"all cameras must share one image size, got {sorted(sizes)}", field=field)
+    (size,) = sizes
+    return size
+
+
 def triangulate(cameras: Sequence[Camera], pixels: np.ndarray) -> np.ndarray:
     """Linear (DLT) triangulation of points seen by several cameras.
 

@@ -31,7 +31,7 @@ import cv2
 import numpy as np
 
 from pipeline.blender_job import BlenderJob, bpy_available, run_job
-from pipeline.camera.model import Camera
+from pipeline.camera.model import Camera, common_size
 from pipeline.errors import InputError
 from pipeline.progress import Progress
 from pipeline.render.raster import render_visibility
@@ -101,9 +101,7 @@ def _job_arrays(
     seed: int,
     plates: bool,
 ) -> dict[str, np.ndarray]:
-    sizes = {cam.size for cam in cameras}
-    if len(sizes) != 1:
-        raise InputError(f"all cameras must share one image size, got {sorted(sizes)}", field="size")
+    size = common_size(cameras, field="size")
     for cam in cameras:
         if cam.is_distorted or cam.fisheye or abs(cam.K[0, 1]) > 1e-9:
             raise InputError(
@@ -115,7 +113,7 @@ def _job_arrays(
         "K": np.stack([cam.K for cam in cameras]),
         "R": np.stack([cam.R for cam in cameras]),
         "t": np.stack([cam.t for cam in cameras]),
-        "size": np.asarray(cameras[0].size, dtype=np.int64),
+        "size": np.asarray(size, dtype=np.int64),
         "floor_rgb": np.asarray(floor_rgb, dtype=np.float64),
         "wall_rgb": np.asarray(wall_rgb, dtype=np.float64),
         "room": np.array([ROOM_HALF, ROOM_HEIGHT]),

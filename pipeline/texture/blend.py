@@ -136,6 +136,40 @@ def vertex_blend(
     return out, bound
 
 
+def fill_welded(
+    weld: Weld,
+    colours: np.ndarray,
+    bound: np.ndarray,
+    rest: np.ndarray,
+    *,
+    thresholds: Sequence[float] = THRESHOLDS,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per-vertex colours averaged over each welded vertex, the unbound ones filled (6.2 case 3).
+
+    Parameters
+    ----------
+    weld : the welded mesh (:func:`pipeline.texture.binding.weld_vertices`).
+    colours : (V, C) per-vertex colours (case 2); rows where ``bound`` is False are ignored.
+    bound : (V,) bool, vertices with colours of their own.
+    rest : (V, 3) vertex positions, metres (the nearest coloured one fills what the rings do not reach).
+    thresholds : the one-ring filling's passes (:func:`pipeline.texture.fill.one_ring_fill`).
+
+    Returns
+    -------
+    colours : (G, C) float64 per welded vertex; stage : (G,) int, the filling pass that coloured it.
+    """
+    G = weld.n_groups
+    acc = np.zeros((G, colours.shape[1]))
+    cnt = np.zeros(G)
+    np.add.at(acc, weld.group[bound], colours[bound])
+    np.add.at(cnt, weld.group[bound], 1.0)
+    known = cnt > 0
+    acc[known] /= cnt[known, None]
+    pos = np.zeros((G, 3))
+    pos[weld.group] = rest
+    return one_ring_fill(acc, known, weld.indptr, weld.indices, thresholds=thresholds, positions=pos)
+
+
 @dataclass(frozen=True, eq=False)
 class TextureResult:
     """A blended texture and how it came about.
@@ -208,18 +242,7 @@ def blend_texture(
 
     # per-vertex colours: case 2 (own blend), case 3 (one-ring filling on the welded mesh)
     vcol, vbound = vertex_blend(binding, imgs)
-    G = weld.n_groups
-    gcol = np.zeros((G, 3))
-    gcnt = np.zeros(G)
-    np.add.at(gcol, weld.group[vbound], vcol[vbound])
-    np.add.at(gcnt, weld.group[vbound], 1.0)
-    gknown = gcnt > 0
-    gcol[gknown] /= gcnt[gknown, None]
-    gpos = np.zeros((G, 3))
-    gpos[weld.group] = p[0]
-    gcol, gstage = one_ring_fill(
-        gcol, gknown, weld.indptr, weld.indices, thresholds=thresholds, positions=gpos
-    )
+    gcol, gstage = fill_welded(weld, vcol, vbound, p[0], thresholds=thresholds)
     vertex_colours = gcol[weld.group]
     fill_stage = gstage[weld.group]
 

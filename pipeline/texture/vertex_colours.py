@@ -17,7 +17,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from pipeline.texture.binding import BindingConfig, bind_vertices, weld_vertices
-from pipeline.texture.blend import vertex_blend
+from pipeline.texture.blend import fill_welded, vertex_blend
 from pipeline.texture.fill import one_ring_adjacency, one_ring_fill
 
 
@@ -53,16 +53,7 @@ def vertex_colours(
     binding = bind_vertices(v, f, cameras, masks=masks, weld=weld, config=config)
     imgs = [np.asarray(im, dtype=np.float32) for im in images]
     colours, seen = vertex_blend(binding, imgs)
-    G = weld.n_groups
-    acc = np.zeros((G, colours.shape[1]))
-    cnt = np.zeros(G)
-    np.add.at(acc, weld.group[seen], colours[seen])
-    np.add.at(cnt, weld.group[seen], 1.0)
-    known = cnt > 0
-    acc[known] /= cnt[known, None]
-    pos = np.zeros((G, 3))
-    pos[weld.group] = v
-    filled, _ = one_ring_fill(acc, known, weld.indptr, weld.indices, positions=pos)
+    filled, _ = fill_welded(weld, colours, seen, v)
     return filled[weld.group], seen
 
 
