@@ -1,13 +1,14 @@
-"""The realistic synthetic renderer (``mocap synth --renderer cycles``): Blender Cycles in a subprocess.
+"""The realistic synthetic renderer (``mocap synth --renderer cycles``): Blender Cycles as a Blender job.
 
 ``pipeline`` never imports bpy: the posed meshes, garment colours, room tints and the calibration go
-to ``python -m blender_addon.synth_cycles JOB.npz OUT`` (the same interpreter, bpy as a module) as
-plain arrays; that script builds a closed room (checkered floor, brick walls, ceiling), three area
-lights and the performer (per-vertex albedo into a cloth-like Principled BSDF), renders the clean
-plates and every frame from every camera with Cycles on the CPU (few samples + OpenImageDenoise;
-each frame by differential rendering: plate + the performer's effect + a crop around the performer),
-and writes PNGs that are read back here. What the camera adds comes afterwards, as in the raster
-renderer: a per-camera colour gain (white balance) and Gaussian sensor noise.
+to ``python -m blender_addon.synth_cycles JOB.npz OUT`` (a job of :mod:`pipeline.blender_job`: the
+same interpreter, bpy as a module) as plain arrays; that script builds a closed room (checkered floor,
+brick walls, ceiling), three area lights and the performer (per-vertex albedo into a cloth-like
+Principled BSDF), renders the clean plates and every frame from every camera with Cycles on the CPU
+(few samples + OpenImageDenoise; each frame by differential rendering: plate + the performer's effect
++ a crop around the performer), and writes PNGs that are read back here. What the camera adds comes
+afterwards, as in the raster renderer: a per-camera colour gain (white balance) and Gaussian sensor
+noise.
 
 True silhouettes (``gt/masks``) are not taken from Cycles: the project's z-buffer rasteriser draws
 the same triangles with the same cameras exactly and cheaply. Cycles' own coverage of the body (a

@@ -1,1 +1,10 @@
+"""Tracking a session: initialisation, the frame-by-frame tracker and its outputs (thesis ch. 3, 4.4.2).
 
+- :mod:`~pipeline.track.observations`: per-frame images at the tracking resolution, silhouettes, CIELab.
+- :mod:`~pipeline.track.init`: shape and first pose fitted by synthesis (4.4.2, fig. 4.18, Alg. 9).
+- :mod:`~pipeline.track.tracker`: sequential Bayesian tracking, predict + optimise per frame (Alg. 5 / 8 / 9).
+- :mod:`~pipeline.track.export`: pose vectors -> BVH / ASF-AMC motion with identity rest orientations.
+- :mod:`~pipeline.track.outputs`: BVH, ASF/AMC, joints.csv, pose.npz, report.json, written atomically.
+- :mod:`~pipeline.track.overlay`: model contours over the images, energy / error plots per frame.
+- :mod:`~pipeline.track.run`: ``track_session``, the whole of ``mocap track`` as one function.
+"""
