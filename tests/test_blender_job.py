@@ -51,7 +51,9 @@ sys.exit(status)
 def probe(tmp_path, monkeypatch):
     """A job module ``probe_job`` importable by the child (its folder on ``PYTHONPATH``)."""
     (tmp_path / "probe_job.py").write_text(textwrap.dedent(PROBE), encoding="utf-8")
-    paths = [str(tmp_path), *sys.path]
+    # not this process's sys.path: once bpy is imported it holds Blender's script folders, whose ``bpy``
+    # package would shadow the module in the child
+    paths = [str(tmp_path), os.environ.get("PYTHONPATH", "")]
     monkeypatch.setenv("PYTHONPATH", os.pathsep.join(p for p in paths if p))
     return lambda *args: BlenderJob("probe", "probe_job", tuple(args))
 
