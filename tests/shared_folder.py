@@ -22,7 +22,8 @@ SHARED_DATA = Path(os.environ.get("MOCAP_SHARED_DATA") or REPO.parent / "shared"
 
 
 def _reason(path: str) -> str:
-    return f"needs ../shared/data/{path} (not part of a clone; see tests/shared_folder.py)"
+    where = "../shared/data" + (f"/{path}" if path else "")
+    return f"needs {where} (not part of a clone; see tests/shared_folder.py)"
 
 
 def needs_shared(*paths: str) -> pytest.MarkDecorator:
