@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from shared_folder import SHARED_DATA, needs_shared, shared_file
+from shared_folder import SHARED_DATA, needs_shared
 
 pytestmark = pytest.mark.blender
 bpy = pytest.importorskip("bpy")
@@ -712,19 +712,19 @@ def tiny_session(tmp_path_factory, small_shape_space, mocap_assets):
     """A 2-camera, 80x60, 3-frame synthetic session (#6) of a MakeHuman subject, with that subject."""
     from pipeline import cli
     from pipeline.body import shape_space as ss
+    from pipeline.demo import DEMO_CLIP
 
     root = tmp_path_factory.mktemp("tiny")
     space = mocap_assets.parent / f"shape_space_grid2_v{ss.FORMAT_VERSION}.npz"
     assert cli.main(["-q", "subject", "make", "--features", "height=1.75", "--out", str(root / "subject"),
                      "--shape-space", str(space)]) == 0
-    assert cli.main(["-q", "synth", str(shared_file("cmu/12_01.bvh")), "--out", str(root / "session"),
+    assert cli.main(["-q", "synth", str(DEMO_CLIP), "--out", str(root / "session"),
                      "--cameras", "2", "--size", "80x60", "--frames", "3",
                      "--subject", str(root / "subject")]) == 0
     return root
 
 
 @pytest.mark.slow  # ~1.5 min here: an init and three tracker runs (subprocesses compiling numba kernels)
-@needs_shared("cmu/12_01.bvh")
 def test_track_operator_and_batch_script_end_to_end(scene, tiny_session, mocap_assets, tmp_path):
     """Session -> cameras, subject folder -> rigged mesh, Track (mocap track subprocess) -> animated subject;
     then Resume; then scripts/track.py in-process with --blend."""

@@ -7,10 +7,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from shared_folder import shared_file
 
 from pipeline.body.loader import load_body
 from pipeline.body.needle_fit import fit_needle_subject
+from pipeline.demo import DEMO_CLIP
 from pipeline.io.bvh import read_bvh
 from pipeline.synth.cameras import RingRig
 from pipeline.synth.session import SynthConfig, make_session
@@ -22,7 +22,7 @@ from pipeline.track.tracker import TrackConfig
 def session(tmp_path_factory):
     out = tmp_path_factory.mktemp("needle") / "walk"
     config = SynthConfig(frames=2, start=20, rig=RingRig(size=(200, 150)), seed=3)
-    return make_session(read_bvh(shared_file("cmu/12_01.bvh")), out, config=config)
+    return make_session(read_bvh(DEMO_CLIP), out, config=config)
 
 
 @pytest.fixture(scope="module")

@@ -20,10 +20,10 @@ import json
 import cv2
 import numpy as np
 import pytest
-from shared_folder import shared_file
 
 from pipeline.camera.calibration import read_calibration
 from pipeline.camera.model import Camera
+from pipeline.demo import DEMO_CLIP
 from pipeline.evaluate.metrics import EVALUATION_JOINTS
 from pipeline.io.bvh import read_bvh
 from pipeline.io.joints_csv import read_joints_csv
@@ -108,7 +108,7 @@ def cycles_session(tmp_path_factory):
         frames=1, start=12, rig=RingRig(count=2, size=(160, 120)), renderer="cycles", seed=5,
         cycles=CyclesSettings(samples=2, alpha_frames=(0,)),
     )
-    make_session(read_bvh(shared_file("cmu/12_01.bvh")), out, config=config, clip_name="12_01.bvh")
+    make_session(read_bvh(DEMO_CLIP), out, config=config, clip_name="12_01.bvh")
     return out
 
 

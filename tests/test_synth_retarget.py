@@ -1,14 +1,13 @@
 """Retargeting CMU clips onto the 25-DOF skeleton, and the virtual camera ring."""
 
-
 import numpy as np
 import pytest
-from shared_folder import shared_file
 
 from pipeline.body.kinematics import joint_positions
 from pipeline.body.limits import load_joint_limits
 from pipeline.body.skeleton import load_skeleton
 from pipeline.camera.calibration import read_calibration, write_calibration
+from pipeline.demo import DEMO_CLIP
 from pipeline.errors import InputError
 from pipeline.io.bvh import read_bvh
 from pipeline.io.motion_fk import motion_positions
@@ -18,7 +17,7 @@ from pipeline.synth.retarget import BONES, map_joints, resample, retarget
 
 @pytest.fixture(scope="module")
 def walk():
-    return resample(read_bvh(shared_file("cmu/12_01.bvh")), 30.0).frames(20, 32)
+    return resample(read_bvh(DEMO_CLIP), 30.0).frames(20, 32)
 
 
 def _unit(v):
@@ -47,7 +46,7 @@ def test_retarget_reproduces_limb_directions(walk):
 
 
 def test_resample_keeps_duration(walk):
-    clip = read_bvh(shared_file("cmu/12_01.bvh"))
+    clip = read_bvh(DEMO_CLIP)
     r = resample(clip, 30.0)
     assert r.fps == pytest.approx(30.0)
     assert abs((r.num_frames - 1) / 30.0 - (clip.num_frames - 1) / clip.fps) < 1 / 30.0

@@ -1,13 +1,12 @@
 """Synthetic sessions (issue #6): ground truth agrees with the pictures, and runs are reproducible."""
 
-
 import cv2
 import numpy as np
 import pytest
-from shared_folder import SHARED_DATA, needs_shared
 
 from pipeline.camera.calibration import read_calibration
 from pipeline.cli import main
+from pipeline.demo import DEMO_CLIP
 from pipeline.errors import InputError
 from pipeline.evaluate.metrics import EVALUATION_JOINTS
 from pipeline.io.bvh import read_bvh
@@ -16,8 +15,7 @@ from pipeline.io.session import Session
 from pipeline.synth.cameras import RingRig
 from pipeline.synth.session import SynthConfig, make_session
 
-WALK = SHARED_DATA / "cmu" / "12_01.bvh"
-pytestmark = needs_shared("cmu/12_01.bvh")
+WALK = DEMO_CLIP  # the shipped demo clip (CMU 12_01, frames 1-150)
 
 
 @pytest.fixture(scope="module")

@@ -14,12 +14,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from shared_folder import SHARED_DATA, needs_shared, shared_file
+from shared_folder import SHARED_DATA, needs_shared
 
 from pipeline.body import proxy as px
 from pipeline.body import subject as subj
 from pipeline.body.proxy import load_proxy
 from pipeline.cli import main
+from pipeline.demo import DEMO_CLIP
 from pipeline.observe.colour import delta_e_ciede2000, rgb_to_lab
 from pipeline.texture.blend import CASE_BOUND, CASE_COMMON, rasterise_atlas
 from pipeline.texture.session import load_cases, load_texture
@@ -40,8 +41,7 @@ def _subject(space, folder: Path) -> Path:
 def _session(tmp: Path, space, size: str, frames: int) -> tuple[Path, Path]:
     subject = _subject(space, tmp / "made")
     session = tmp / "session"
-    walk = shared_file("cmu/12_01.bvh")
-    rc = main(["synth", str(walk), "--out", str(session), "--subject", str(subject), "--size", size,
+    rc = main(["synth", str(DEMO_CLIP), "--out", str(session), "--subject", str(subject), "--size", size,
                "--frames", str(frames), "--start", "20", "--seed", "5"])  # fmt: skip
     assert rc == 0
     return session, session / "gt" / "subject"

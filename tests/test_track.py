@@ -1,12 +1,12 @@
 """Tracking (issue #7): outputs, resume = uninterrupted run, refusals before any work, accuracy."""
 
-
 import numpy as np
 import pytest
 from shared_folder import shared_file
 
 from pipeline.body.loader import load_body
 from pipeline.cli import main
+from pipeline.demo import DEMO_CLIP
 from pipeline.errors import InputError
 from pipeline.io.bvh import read_bvh
 from pipeline.io.joints_csv import read_joints_csv
@@ -23,7 +23,7 @@ SMALL = TrackConfig(particles=40, layers=5, long_side=200, seed=1)
 def session(tmp_path_factory):
     out = tmp_path_factory.mktemp("track") / "walk"
     config = SynthConfig(frames=4, start=20, rig=RingRig(size=(200, 150)), seed=2)
-    return make_session(read_bvh(shared_file("cmu/12_01.bvh")), out, config=config)
+    return make_session(read_bvh(DEMO_CLIP), out, config=config)
 
 
 @pytest.fixture(scope="module")
