@@ -41,7 +41,6 @@ from dataclasses import dataclass, field
 import numba as nb
 import numpy as np
 
-from pipeline.camera.model import common_size
 from pipeline.errors import InputError
 from pipeline.observe import compressive as cs
 from pipeline.observe.colour import ciede2000_mean_fast, delta_e, rgb_to_lab_fast
@@ -181,7 +180,10 @@ class Scene:
         self.cameras = list(cameras)
         if not self.cameras:
             raise InputError("need at least one camera", field="cameras")
-        self.size = common_size(self.cameras)
+        sizes = {tuple(c.size) for c in self.cameras}
+        if len(sizes) != 1:
+            raise InputError(f"all views must have one image size, got {sorted(sizes)}", field="cameras")
+        self.size = sizes.pop()
         self.faces = np.ascontiguousarray(np.asarray(faces, dtype=np.int32))
         self.colours = None if colours is None else np.asarray(colours, dtype=np.float64)
         self.cull_backfaces = cull_backfaces
