@@ -27,7 +27,7 @@ from collections.abc import Callable, Sequence
 import numba as nb
 import numpy as np
 
-from pipeline.camera.model import project_points, project_reference, rodrigues_to_matrix
+from pipeline.camera.model import common_size, project_points, project_reference, rodrigues_to_matrix
 from pipeline.errors import InputError
 from pipeline.render.raster import render_colour, render_silhouette, render_visibility
 from pipeline.validate import as_array, check_trailing_shape
@@ -158,10 +158,7 @@ class Scene:
         self.cameras = list(cameras)
         if not self.cameras:
             raise InputError("need at least one camera", field="cameras")
-        sizes = {tuple(c.size) for c in self.cameras}
-        if len(sizes) != 1:
-            raise InputError(f"all views must have one image size, got {sorted(sizes)}", field="cameras")
-        self.size = sizes.pop()
+        self.size = common_size(self.cameras)
         self.faces = np.ascontiguousarray(np.asarray(faces, dtype=np.int32))
         self.colours = None if colours is None else np.asarray(colours, dtype=np.float64)
         self.cull_backfaces = cull_backfaces

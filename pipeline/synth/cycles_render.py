@@ -1,13 +1,14 @@
-"""The realistic synthetic renderer (``mocap synth --renderer cycles``): Blender Cycles in a subprocess.
+"""The realistic synthetic renderer (``mocap synth --renderer cycles``): Blender Cycles as a Blender job.
 
 ``pipeline`` never imports bpy: the posed meshes, garment colours, room tints and the calibration go
-to ``python -m blender_addon.synth_cycles JOB.npz OUT`` (the same interpreter, bpy as a module) as
-plain arrays; that script builds a closed room (checkered floor, brick walls, ceiling), three area
-lights and the performer (per-vertex albedo into a cloth-like Principled BSDF), renders the clean
-plates and every frame from every camera with Cycles on the CPU (few samples + OpenImageDenoise;
-each frame by differential rendering: plate + the performer's effect + a crop around the performer),
-and writes PNGs that are read back here. What the camera adds comes afterwards, as in the raster
-renderer: a per-camera colour gain (white balance) and Gaussian sensor noise.
+to ``python -m blender_addon.synth_cycles JOB.npz OUT`` (a job of :mod:`pipeline.blender_job`: the
+same interpreter, bpy as a module) as plain arrays; that script builds a closed room (checkered floor,
+brick walls, ceiling), three area lights and the performer (per-vertex albedo into a cloth-like
+Principled BSDF), renders the clean plates and every frame from every camera with Cycles on the CPU
+(few samples + OpenImageDenoise; each frame by differential rendering: plate + the performer's effect
++ a crop around the performer), and writes PNGs that are read back here. What the camera adds comes
+afterwards, as in the raster renderer: a per-camera colour gain (white balance) and Gaussian sensor
+noise.
 
 True silhouettes (``gt/masks``) are not taken from Cycles: the project's z-buffer rasteriser draws
 the same triangles with the same cameras exactly and cheaply. Cycles' own coverage of the body (a
@@ -18,12 +19,9 @@ frames (:attr:`CyclesSettings.alpha_frames`) to check that the two agree (IoU, r
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import logging
 import shutil
-import subprocess
-import sys
 import tempfile
 import time
 from collections.abc import Sequence
@@ -33,9 +31,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from pipeline.camera.model import Camera
+from pipeline.blender_job import BlenderJob, bpy_available, run_job
+from pipeline.camera.model import Camera, common_size
 from pipeline.errors import InputError
-from pipeline.progress import Progress, report
+from pipeline.progress import Progress
 from pipeline.render.raster import render_visibility
 from pipeline.render.scene import project_vertices
 from pipeline.validate import as_rng
@@ -80,7 +79,7 @@ class CyclesSettings:
 
 def cycles_available() -> bool:
     """Whether this interpreter can run the Blender side (bpy importable as a module)."""
-    return importlib.util.find_spec("bpy") is not None
+    return bpy_available()
 
 
 def room_colours(rng: np.random.Generator | int | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -103,9 +102,7 @@ def _job_arrays(
     seed: int,
     plates: bool,
 ) -> dict[str, np.ndarray]:
-    sizes = {cam.size for cam in cameras}
-    if len(sizes) != 1:
-        raise InputError(f"all cameras must share one image size, got {sorted(sizes)}", field="size")
+    size = common_size(cameras, field="size")
     for cam in cameras:
         if cam.is_distorted or cam.fisheye or abs(cam.K[0, 1]) > 1e-9:
             raise InputError(
@@ -117,7 +114,7 @@ def _job_arrays(
         "K": np.stack([cam.K for cam in cameras]),
         "R": np.stack([cam.R for cam in cameras]),
         "t": np.stack([cam.t for cam in cameras]),
-        "size": np.asarray(cameras[0].size, dtype=np.int64),
+        "size": np.asarray(size, dtype=np.int64),
         "floor_rgb": np.asarray(floor_rgb, dtype=np.float64),
         "wall_rgb": np.asarray(wall_rgb, dtype=np.float64),
         "room": np.array([ROOM_HALF, ROOM_HEIGHT]),
@@ -138,35 +135,16 @@ def run_blender(job: dict[str, np.ndarray], out: Path, *, timeout_s: float | Non
     """Run the Blender side on ``job`` (arrays as :mod:`blender_addon.synth_cycles` documents them).
 
     Returns the timing record the script writes (seconds per plate, per image, per coverage image).
-    Raises RuntimeError with the end of Blender's error output when the subprocess fails.
+    Raises :class:`pipeline.blender_job.BlenderJobError` (a ``RuntimeError``) with Blender's last error
+    line when the job fails or runs past ``timeout_s``.
     """
     if not cycles_available():
         raise InputError("the Cycles renderer needs bpy (pip install bpy==5.0.1)", field="renderer")
     out.mkdir(parents=True, exist_ok=True)
     job_path = out / "job.npz"
     np.savez(job_path, **job)
-    cmd = [sys.executable, "-m", SCRIPT_MODULE, str(job_path), str(out)]
-    log.info("running %s", " ".join(cmd))
-    t0 = time.perf_counter()
-    with tempfile.TemporaryFile("w+") as err:
-        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err, text=True, bufsize=1)
-        try:
-            assert proc.stdout is not None
-            for line in proc.stdout:
-                if line.startswith("MOCAP_PROGRESS"):
-                    _, done, total = line.split()
-                    report(progress, int(done), int(total), "rendering (Cycles)")
-                if timeout_s is not None and time.perf_counter() - t0 > timeout_s:
-                    raise TimeoutError(f"Cycles rendering took over {timeout_s:g} s")
-            proc.wait(timeout=None if timeout_s is None else max(1.0, timeout_s - (time.perf_counter() - t0)))
-        except BaseException:
-            proc.kill()
-            proc.wait()
-            raise
-        if proc.returncode != 0:
-            err.seek(0)
-            tail = err.read()[-2000:]
-            raise RuntimeError(f"Blender (Cycles) failed with exit status {proc.returncode}:\n{tail}")
+    run_job(BlenderJob("Cycles rendering", SCRIPT_MODULE, (str(job_path), str(out))), progress=progress,
+            progress_message="rendering (Cycles)", timeout_s=timeout_s)  # fmt: skip
     return json.loads((out / "timing.json").read_text(encoding="utf-8"))
 
 
