@@ -6,7 +6,7 @@ preferences (``python_path``). This module holds no bpy state; operators pass it
 
 Background jobs (``mocap init``, ``mocap track``) are always subprocesses so that Blender's UI stays
 responsive and a job can be cancelled: :class:`PipelineJob` starts ``python -m pipeline ...``, reads
-its stderr on a thread, parses the progress bar of :class:`pipeline.progress.ProgressBar`
+its stderr on a thread, parses the progress bar of :class:`pipeline.core.progress.ProgressBar`
 (``"[####....] 12/40 ..."``) and keeps the last error line for the report.
 """
 
@@ -27,7 +27,7 @@ _PROGRESS = re.compile(r"\]\s+(\d+)/(\d+)\s+")
 
 
 def parse_progress(text: str) -> tuple[int, int] | None:
-    """``(done, total)`` from one line of :class:`pipeline.progress.ProgressBar` output, else None."""
+    """``(done, total)`` from one line of :class:`pipeline.core.progress.ProgressBar` output, else None."""
     match = _PROGRESS.search(text)
     return (int(match.group(1)), int(match.group(2))) if match else None
 

@@ -307,7 +307,7 @@ def motion_from_rig(rig: RigArrays, scale: float = 0.01, order: str = "ZXY"):
     every joint has rotation channels in ``order`` (intrinsic), continuous frame to frame. Its FK
     reproduces ``rig.positions`` (tested).
     """
-    from pipeline.body.rotations import matrix_to_euler  # noqa: PLC0415
+    from pipeline.core.rotations import matrix_to_euler  # noqa: PLC0415
     from pipeline.io.motion import Joint, Motion, Skeleton, make_euler_continuous  # noqa: PLC0415
     from pipeline.io.motion_fk import FILE_TO_WORLD, world_to_file  # noqa: PLC0415
 

@@ -6,7 +6,7 @@ Each sub-command lives in ``pipeline/commands/<module>.py`` and provides
 - ``run(args: argparse.Namespace) -> int``
 
 Modules are imported only when their command runs, so ``mocap convert`` does not pay for numba or
-bpy. Errors derived from :class:`pipeline.errors.MocapError` (and plain ``ValueError`` /
+bpy. Errors derived from :class:`pipeline.core.errors.MocapError` (and plain ``ValueError`` /
 ``FileNotFoundError`` from input handling) become one line on stderr and exit status 2.
 """
 
@@ -19,7 +19,7 @@ import sys
 from collections.abc import Sequence
 
 from pipeline import __version__
-from pipeline.errors import MocapError
+from pipeline.core.errors import MocapError
 
 # command name -> (module under pipeline.commands, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {

@@ -20,10 +20,10 @@ import logging
 import time
 from pathlib import Path
 
-from pipeline.blender_job import run_job
-from pipeline.errors import MissingInputError
-from pipeline.progress import ProgressBar
-from pipeline.resources import asset_path
+from pipeline.core.blender_job import run_job
+from pipeline.core.errors import MissingInputError
+from pipeline.core.progress import ProgressBar
+from pipeline.core.resources import asset_path
 
 log = logging.getLogger(__name__)
 

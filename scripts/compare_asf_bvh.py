@@ -180,7 +180,7 @@ def main(argv: list[str] | None = None) -> int:
         "segments the BVH drops: " + ", ".join(f"{k} {v:.1f} mm" for k, v in r["dropped_segments_mm"].items())
     )
     if args.json:
-        from pipeline.io.atomic import atomic_write
+        from pipeline.core.atomic import atomic_write
 
         with atomic_write(args.json) as fh:
             json.dump(r, fh, indent=2)

@@ -126,7 +126,7 @@ def main(argv: list[str] | None = None) -> int:
     if argv is None:
         argv = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else sys.argv[1:]
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
-    from pipeline.errors import MocapError
+    from pipeline.core.errors import MocapError
 
     track = _track_module()
     args = make_parser(track).parse_args(argv)

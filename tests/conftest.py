@@ -22,9 +22,9 @@ def small_shape_space(mocap_assets):
 
     Cached beside the assets as ``shape_space_grid2.npz``; rebuilt when missing or of an older format.
     """
-    from pipeline.blender_job import run_job
     from pipeline.body import shape_space as ss
     from pipeline.commands.shape_space import shape_set_job
+    from pipeline.core.blender_job import run_job
 
     path = mocap_assets.parent / f"shape_space_grid{SMALL_GRID}_v{ss.FORMAT_VERSION}.npz"
     try:

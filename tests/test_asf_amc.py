@@ -11,7 +11,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from shared_folder import SHARED_DATA, needs_shared
 
-from pipeline.errors import InputError, MissingInputError
+from pipeline.core.errors import InputError, MissingInputError
 from pipeline.io.asf_amc import (
     find_asf,
     format_amc,

@@ -10,7 +10,7 @@ import pytest
 
 from pipeline.body import assets
 from pipeline.cli import main
-from pipeline.errors import InputError, MissingInputError
+from pipeline.core.errors import InputError, MissingInputError
 
 
 @pytest.fixture()

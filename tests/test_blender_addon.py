@@ -522,7 +522,7 @@ def test_job_operators_report_the_pipeline_error_line(scene, tmp_path):
 def test_progress_lines_of_the_cli_are_understood():
     import io
 
-    from pipeline.progress import ProgressBar
+    from pipeline.core.progress import ProgressBar
 
     stream = io.StringIO()
     bar = ProgressBar("track", stream=stream, unit="frame")

@@ -1,4 +1,4 @@
-"""The bridge to Blender (pipeline.blender_job): real jobs in a child process with bpy, no mocks.
+"""The bridge to Blender (pipeline.core.blender_job): real jobs in a child process with bpy, no mocks.
 
 A probe module written to ``tmp_path`` (put on the child's ``PYTHONPATH``) adds a cube in Blender,
 reports progress, logs a line, and exits with the status it is asked for; the add-on's own Cycles job
@@ -15,8 +15,8 @@ from pathlib import Path
 
 import pytest
 
-from pipeline.blender_job import BlenderJob, BlenderJobError, bpy_available, run_job
-from pipeline.errors import MocapError
+from pipeline.core.blender_job import BlenderJob, BlenderJobError, bpy_available, run_job
+from pipeline.core.errors import MocapError
 from pipeline.synth.cycles_render import SCRIPT_MODULE
 
 pytestmark = [

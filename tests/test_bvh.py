@@ -11,7 +11,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from shared_folder import SHARED_DATA, needs_shared
 
-from pipeline.errors import InputError, MissingInputError
+from pipeline.core.errors import InputError, MissingInputError
 from pipeline.io.bvh import format_bvh, parse_bvh, parse_bvh_reference, read_bvh, write_bvh
 from pipeline.io.motion import Joint, Motion, Skeleton, make_euler_continuous
 from pipeline.io.motion_fk import (
@@ -165,7 +165,7 @@ def test_fk_known_answer_and_axis_convention():
 
 def test_intrinsic_order_matches_channel_order():
     # Zrotation Xrotation Yrotation == R = Rz Rx Ry (rotating axes): check against explicit matrices
-    from pipeline.body.rotations import axis_rotation
+    from pipeline.core.rotations import axis_rotation
 
     skel = Skeleton(
         (Joint("a", -1, [0, 0, 0], ("Zrotation", "Xrotation", "Yrotation")), Joint("b", 0, [1, 2, 3], ()))
@@ -283,7 +283,7 @@ def test_euler_angles_stay_continuous_when_spinning():
 
 
 def test_make_euler_continuous_keeps_rotations():
-    from pipeline.body.rotations import euler_to_matrix
+    from pipeline.core.rotations import euler_to_matrix
 
     rng = np.random.default_rng(3)
     ang = rng.uniform(-180, 180, size=(50, 2, 3))
@@ -404,7 +404,7 @@ def test_fuzz_reader_raises_only_input_errors(data):
 
 @pytest.mark.parametrize("extrinsic", [False, True])
 def test_fast_channel_rotation_equals_euler_to_matrix_all_orders(extrinsic):
-    from pipeline.body.rotations import ALL_ORDERS, axis_rotation, euler_to_matrix
+    from pipeline.core.rotations import ALL_ORDERS, axis_rotation, euler_to_matrix
     from pipeline.io.motion_fk import channel_rotation
 
     rng = np.random.default_rng(7)

@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from pipeline.camera.calibration import Calibration, read_calibration, write_calibration
 from pipeline.camera.model import Camera
-from pipeline.errors import InputError, MissingInputError
+from pipeline.core.errors import InputError, MissingInputError
 
 
 def make_calibration(n=3, seed=0) -> Calibration:

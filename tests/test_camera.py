@@ -16,7 +16,7 @@ from pipeline.camera.model import (
     triangulate,
     undistort_normalised,
 )
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
 
 
 def random_camera(rng: np.random.Generator, *, skew: bool = True, distortion: bool = True, fisheye=False):

@@ -171,7 +171,7 @@ def test_bench_io_runs_and_reports_ratios(tmp_path, capsys):
 
 
 def test_joints_csv_round_trip_and_bad_rows(tmp_path):
-    from pipeline.errors import InputError
+    from pipeline.core.errors import InputError
     from pipeline.io.joints_csv import JointPositions, parse_joints_csv, write_joints_csv
 
     rng = np.random.default_rng(1)

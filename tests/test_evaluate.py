@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
 from pipeline.evaluate.metrics import EVALUATION_JOINTS, format_table, mpjpe
 from pipeline.evaluate.plots import plot_mpjpe
 

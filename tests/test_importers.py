@@ -23,7 +23,7 @@ from pipeline.camera.importers import (
     read_easymocap,
 )
 from pipeline.camera.model import Camera, triangulate
-from pipeline.errors import InputError, MissingInputError
+from pipeline.core.errors import InputError, MissingInputError
 
 DATA = SHARED_DATA / "capture"
 QCA = DATA / "pose2sim_demo" / "calibration" / "Calib.qca.txt"

@@ -1,13 +1,13 @@
-"""The one text reader of the parsers (pipeline/io/text.py) and Joint.replace (pipeline/io/motion.py)."""
+"""The one text reader of the parsers (pipeline/core/text.py) and Joint.replace (pipeline/io/motion.py)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from pipeline.errors import InputError, MissingInputError
+from pipeline.core.errors import InputError, MissingInputError
+from pipeline.core.text import read_text, read_toml
 from pipeline.io.motion import Joint
-from pipeline.io.text import read_text, read_toml
 
 
 def test_read_text_turns_old_mac_line_ends_into_newlines_and_keeps_crlf(tmp_path):

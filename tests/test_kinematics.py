@@ -19,9 +19,9 @@ from pipeline.body.kinematics import (
     skinning_transforms,
 )
 from pipeline.body.limits import load_joint_limits
-from pipeline.body.rotations import axis_rotation
 from pipeline.body.skeleton import load_skeleton
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
+from pipeline.core.rotations import axis_rotation
 
 SKEL = load_skeleton()
 FULL = load_skeleton(optional=("all",))
@@ -199,7 +199,7 @@ def test_pose_mean_is_rotation_aware():
     two[:, 3] = np.radians([179.0, -179.0])
     assert abs(abs(pose_mean(two, SKEL)[3]) - np.pi) < 1e-9
     # poses spread symmetrically about a pose (tangent steps +-d at every joint) average back to it
-    from pipeline.body.rotations import perturb_euler
+    from pipeline.core.rotations import perturb_euler
 
     d = rng.normal(0, 0.1, (20, 3))
     cloud = np.tile(base, (40, 1))

@@ -33,7 +33,7 @@ from pipeline.body.needle_fit import (
 from pipeline.body.primitives import capsule_body
 from pipeline.body.skeleton import load_skeleton
 from pipeline.body.skinning import skin_mesh
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
 from pipeline.render.raster import render_silhouette
 from pipeline.render.scene import project_vertices
 from pipeline.synth.cameras import RingRig

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import skimage.color as skc
 
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
 from pipeline.observe import colour as C
 
 SHARMA = Path(__file__).parent / "data" / "ciede2000_sharma2005.csv"

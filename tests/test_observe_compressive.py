@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import pywt
 
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
 from pipeline.observe import compressive as cs
 
 

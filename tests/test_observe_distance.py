@@ -5,7 +5,7 @@ import pytest
 import skfmm
 from scipy import ndimage
 
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
 from pipeline.observe import distance as D
 
 

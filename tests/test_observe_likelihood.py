@@ -8,7 +8,7 @@ The fast sweeps use a rigid ellipsoid (6 DOFs) rendered by the real rasteriser f
 import numpy as np
 import pytest
 
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
 from pipeline.observe import likelihood as L
 from pipeline.observe import synthetic as S
 from pipeline.observe.observations import FrameObservations

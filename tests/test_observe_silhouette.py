@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
 from pipeline.observe import silhouette as S
 from pipeline.observe.colour import lab_to_rgb, rgb_to_lab
 

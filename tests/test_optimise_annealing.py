@@ -10,7 +10,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
 from pipeline.optimise.annealing import AnnealedParticleFilter, solve_lambda, survival_rate
 from pipeline.optimise.functions import sphere
 

@@ -9,8 +9,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pipeline.body import rotations
-from pipeline.errors import InputError
+from pipeline.core import rotations
+from pipeline.core.errors import InputError
 from pipeline.optimise import METHODS, TRACKER_METHODS, minimise
 from pipeline.optimise.annealing import AnnealedParticleFilter
 from pipeline.optimise.base import EnergyCounter, check_problem
@@ -211,7 +211,7 @@ def test_additive_is_default():
 
 
 def test_tangent_perturbation_with_per_joint_orders_and_signs():
-    from pipeline.body import rotations
+    from pipeline.core import rotations
 
     rng = np.random.default_rng(3)
     pert = TangentPerturbation(((0, 1, 2), (3, 4, 5)), orders=("XYZ", "YXZ"), signs=((-1, 1, 1), (1, -1, 1)))

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
 from pipeline.optimise.annealing import survival_rate
 from pipeline.optimise.bounds import Bounds
 from pipeline.optimise.cma_annealing import CMAAnnealing

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
 from pipeline.optimise import resampling
 
 SCHEMES = list(resampling.SCHEMES)

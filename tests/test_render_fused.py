@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from render_helpers import ring_cameras, uv_sphere
 
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
 from pipeline.render import (
     colour_target,
     flatten_views,

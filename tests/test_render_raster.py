@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from render_helpers import random_triangles, ring_cameras, signed_volume, uv_sphere
 
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
 from pipeline.render import (
     face_labels_from_vertex_labels,
     flatten_views,

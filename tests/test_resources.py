@@ -1,4 +1,4 @@
-"""The shipped assets: found through pipeline.resources, and every file of assets/ listed for the wheel."""
+"""The shipped assets: found through pipeline.core.resources; every file of assets/ listed for the wheel."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import tomllib
 
 from pipeline.body.limits import DEFAULT_LIMITS_PATH
 from pipeline.body.skeleton import DEFAULT_SKELETON_PATH
+from pipeline.core.resources import REPO_ASSETS, asset_path, assets_root
 from pipeline.demo import DEMO_CLIP
-from pipeline.resources import REPO_ASSETS, asset_path, assets_root
 
 
 def test_the_defaults_come_from_the_one_locator():

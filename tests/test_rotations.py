@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from pipeline.body import rotations as rot
+from pipeline.core import rotations as rot
 
 ORDERS = rot.ALL_ORDERS
 angle = st.floats(-2 * np.pi, 2 * np.pi, allow_nan=False)

@@ -12,7 +12,7 @@ from shared_folder import SHARED_DATA, needs_shared
 
 from pipeline.camera.calibration import Calibration, write_calibration
 from pipeline.camera.model import Camera
-from pipeline.errors import InputError, MissingInputError
+from pipeline.core.errors import InputError, MissingInputError
 from pipeline.io.session import Session, estimate_background
 
 DATA = SHARED_DATA / "capture"

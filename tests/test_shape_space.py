@@ -7,7 +7,7 @@ import pytest
 
 from pipeline.body import assets, macros, measure, rig_placement
 from pipeline.body import shape_space as ss
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
 
 DEFAULT_BODY = [0.5, 0.5, 0.5, 0.5, 0.5, 0.0, 0.0, 0.0]  # MakeHuman's default human, neutral measures
 
@@ -180,9 +180,9 @@ def test_missing_and_corrupt_shape_space(tmp_path):
 @pytest.mark.slow
 def test_full_shape_space_figures(mocap_assets):
     """The default 3-level grid (6561 bodies): built once into the cache (about 6 minutes on 2 cores)."""
-    from pipeline.blender_job import run_job
     from pipeline.body import subject as subj
     from pipeline.commands.shape_space import shape_set_job
+    from pipeline.core.blender_job import run_job
 
     path = ss.default_path(mocap_assets.parent)
     try:

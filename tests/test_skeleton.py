@@ -17,7 +17,7 @@ from pipeline.body.skeleton import (
     BodySkeleton,
     load_skeleton,
 )
-from pipeline.errors import InputError, MissingInputError
+from pipeline.core.errors import InputError, MissingInputError
 
 SKEL = load_skeleton()
 FULL = load_skeleton(optional=("all",))

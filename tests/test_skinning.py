@@ -11,10 +11,10 @@ from pipeline.body.kinematics import forward_kinematics, skinning_transforms
 from pipeline.body.limits import load_joint_limits
 from pipeline.body.mesh import BodyMesh
 from pipeline.body.primitives import capsule_body, capsule_mesh
-from pipeline.body.rotations import axis_angle_to_matrix
 from pipeline.body.skeleton import load_skeleton
 from pipeline.body.skinning import linear_blend_skinning, linear_blend_skinning_reference, skin_mesh
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
+from pipeline.core.rotations import axis_angle_to_matrix
 
 SKEL = load_skeleton()
 BODY = capsule_body(SKEL)

@@ -12,7 +12,7 @@ from pipeline.body import proxy as px
 from pipeline.body import shape_space as ss
 from pipeline.body import subject as subj
 from pipeline.cli import main
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
 
 
 @pytest.fixture(scope="module")

@@ -7,8 +7,8 @@ from pipeline.body.kinematics import joint_positions
 from pipeline.body.limits import load_joint_limits
 from pipeline.body.skeleton import load_skeleton
 from pipeline.camera.calibration import read_calibration, write_calibration
+from pipeline.core.errors import InputError
 from pipeline.demo import DEMO_CLIP
-from pipeline.errors import InputError
 from pipeline.io.bvh import read_bvh
 from pipeline.io.motion_fk import motion_positions
 from pipeline.synth.cameras import RingRig

@@ -6,8 +6,8 @@ import pytest
 
 from pipeline.camera.calibration import read_calibration
 from pipeline.cli import main
+from pipeline.core.errors import InputError
 from pipeline.demo import DEMO_CLIP
-from pipeline.errors import InputError
 from pipeline.evaluate.metrics import EVALUATION_JOINTS
 from pipeline.io.bvh import read_bvh
 from pipeline.io.joints_csv import read_joints_csv

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from pipeline.camera.model import Camera
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
 from pipeline.observe.colour import delta_e_ciede2000, rgb_to_lab
 from pipeline.render.raster import render_textured
 from pipeline.render.scene import project_vertices

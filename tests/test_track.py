@@ -6,8 +6,8 @@ from shared_folder import shared_file
 
 from pipeline.body.loader import load_body
 from pipeline.cli import main
+from pipeline.core.errors import InputError
 from pipeline.demo import DEMO_CLIP
-from pipeline.errors import InputError
 from pipeline.io.bvh import read_bvh
 from pipeline.io.joints_csv import read_joints_csv
 from pipeline.io.motion_fk import motion_positions

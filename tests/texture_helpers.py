@@ -20,9 +20,9 @@ import numpy as np
 
 from pipeline.body.loader import load_body
 from pipeline.body.proxy import bind_to_surface, interpolate
+from pipeline.core.validate import as_rng
 from pipeline.synth.appearance import make_appearance
 from pipeline.synth.raster_render import make_room, shade
-from pipeline.validate import as_rng
 
 
 def replay_appearance(session: Path):

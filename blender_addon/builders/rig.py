@@ -217,7 +217,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--auto-weights", action="store_true", help="Blender's automatic (heat) weights")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
-    from pipeline.errors import MocapError
+    from pipeline.core.errors import MocapError
 
     try:
         out = build_subject_blend(

@@ -25,7 +25,7 @@ import numpy as np
 from pipeline.body import assets as mh_assets
 from pipeline.body import macros, measure
 from pipeline.body import shape_space as ss
-from pipeline.progress import Progress
+from pipeline.core.progress import Progress
 
 log = logging.getLogger(__name__)
 
@@ -241,7 +241,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         format="%(levelname)s %(name)s: %(message)s",
         stream=sys.stderr,
     )
-    from pipeline.errors import MocapError
+    from pipeline.core.errors import MocapError
 
     out = args.out if args.out is not None else ss.default_path(args.cache)
     try:

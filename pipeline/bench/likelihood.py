@@ -35,7 +35,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _parse_size(text: str) -> tuple[int, int]:
-    from pipeline.errors import InputError
+    from pipeline.core.errors import InputError
 
     try:
         w, h = (int(v) for v in text.lower().split("x"))

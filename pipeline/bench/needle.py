@@ -24,7 +24,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from pipeline.resources import asset_path
+from pipeline.core.resources import asset_path
 
 log = logging.getLogger(__name__)
 
@@ -41,7 +41,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _masks(session: Path, cams, frame: int) -> np.ndarray:
-    from pipeline.errors import MissingInputError
+    from pipeline.core.errors import MissingInputError
 
     out = []
     for cam in cams:
@@ -119,7 +119,7 @@ def run(args: argparse.Namespace) -> dict:
     from pipeline.body.loader import load_body
     from pipeline.body.needle import needle_layout, save_needle_subject
     from pipeline.body.needle_fit import METHODS, NeedleFitConfig, PosedNeedles, fit_needles, xor_per_view
-    from pipeline.errors import InputError
+    from pipeline.core.errors import InputError
     from pipeline.io.session import Session
     from pipeline.render.raster import render_silhouette
     from pipeline.render.scene import project_vertices

@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.io.atomic import atomic_save, atomic_write
+from pipeline.core.atomic import atomic_save, atomic_write
 from pipeline.optimise import (
     CMAES,
     AnnealedParticleFilter,
@@ -78,7 +78,7 @@ def _run_pycma(fn: BenchmarkFunction, x0: np.ndarray, sigma0: float, budget: int
     try:
         import cma  # the oracle; imported only when the pycma column is asked for
     except ImportError:
-        from pipeline.errors import InputError
+        from pipeline.core.errors import InputError
 
         raise InputError("pycma is not installed (pip install cma==4.6.0); or leave pycma out of --methods",
                          field="--methods") from None
@@ -219,7 +219,7 @@ def _plot(name: str, per: dict, path: Path, dim: int, runs: int) -> None:
 def run(args: argparse.Namespace) -> dict:
     functions = [f.strip() for f in args.functions.split(",") if f.strip()]
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
-    from pipeline.errors import InputError
+    from pipeline.core.errors import InputError
 
     for f in functions:
         if f not in BENCHMARKS:

@@ -118,8 +118,8 @@ def _raster_seconds_per_image(session: Path, shown, frames: int) -> float:
 
 def run(args: argparse.Namespace) -> dict:
     from pipeline.commands.synth import load_motion
-    from pipeline.errors import InputError
-    from pipeline.progress import ProgressBar
+    from pipeline.core.errors import InputError
+    from pipeline.core.progress import ProgressBar
     from pipeline.synth.cameras import RingRig
     from pipeline.synth.contact import write_contact_sheet
     from pipeline.synth.cycles_render import CyclesSettings

@@ -1,7 +1,7 @@
 """The body model: skeleton, pose, shape and skinned mesh (thesis chapter 4).
 
 - :mod:`~pipeline.body.skeleton`: joints, rest frames and the 25-DOF pose vector (4.2, DESIGN.md 4).
-- :mod:`~pipeline.body.rotations`: Euler orders, axis-angle, quaternions, tangent perturbation (A.4).
+- :mod:`~pipeline.core.rotations`: Euler orders, axis-angle, quaternions, tangent perturbation (A.4).
 - :mod:`~pipeline.body.kinematics`: batched forward kinematics (eq. 4.2).
 - :mod:`~pipeline.body.limits`: joint-limit boxes in pose coordinates (A.3).
 - :mod:`~pipeline.body.mesh`: ``BodyMesh``, the skinnable rest-pose mesh, and its top-K weights.

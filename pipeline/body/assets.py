@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.errors import InputError, MissingInputError
+from pipeline.core.errors import InputError, MissingInputError
 
 log = logging.getLogger(__name__)
 

@@ -22,15 +22,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.body.rotations import (
+from pipeline.body.skeleton import BodySkeleton
+from pipeline.core.errors import InputError
+from pipeline.core.rotations import (
     axis_rotation,
     matrix_to_euler,
     matrix_to_quaternion,
     quaternion_mean,
     quaternion_to_matrix,
 )
-from pipeline.body.skeleton import BodySkeleton
-from pipeline.errors import InputError
 
 try:
     import numba
@@ -367,7 +367,7 @@ def pose_mean(poses: np.ndarray, skeleton: BodySkeleton, weights: np.ndarray | N
 
     Translations and 1-DOF joints are averaged linearly. Each joint with 2 or 3 rotation DOFs is
     averaged as a rotation: its DOF angles become matrices, their weighted quaternion mean
-    (:func:`pipeline.body.rotations.quaternion_mean`) is decomposed back into the joint's DOFs with
+    (:func:`pipeline.core.rotations.quaternion_mean`) is decomposed back into the joint's DOFs with
     the heaviest pose as the reference branch, so the result is continuous with the poses and
     correct across the +-pi wrap (the mean of yaw 179 and -179 degrees is 180, not 0). For a 2-DOF
     joint the mean rotation is projected onto its two DOFs (the twist about the missing axis is

@@ -22,10 +22,10 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.body.skeleton import BodySkeleton
-from pipeline.errors import InputError
-from pipeline.io.text import read_toml
-from pipeline.resources import asset_path
-from pipeline.validate import as_rng
+from pipeline.core.errors import InputError
+from pipeline.core.resources import asset_path
+from pipeline.core.text import read_toml
+from pipeline.core.validate import as_rng
 
 log = logging.getLogger(__name__)
 

@@ -29,8 +29,8 @@ from pipeline.body.primitives import capsule_body
 from pipeline.body.skeleton import BodySkeleton, load_skeleton
 from pipeline.body.skinning import skin_mesh
 from pipeline.body.subject import load_tracking_body
-from pipeline.errors import InputError, MissingInputError
-from pipeline.io.atomic import atomic_write
+from pipeline.core.atomic import atomic_write
+from pipeline.core.errors import InputError, MissingInputError
 
 
 @dataclass(frozen=True)

@@ -20,8 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.body.assets import read_json
-from pipeline.errors import InputError
-from pipeline.validate import as_rng
+from pipeline.core.errors import InputError
+from pipeline.core.validate import as_rng
 
 PROPERTIES = ("gender", "age", "muscle", "weight", "height", "chest", "waist", "hip")
 # Property ranges of the synthesised population (MakeHuman macro values; measure-target weights in

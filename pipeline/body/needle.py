@@ -49,8 +49,8 @@ from scipy.optimize import minimize
 
 from pipeline.body.mesh import BodyMesh
 from pipeline.body.skeleton import BodySkeleton
-from pipeline.errors import InputError
-from pipeline.io.atomic import atomic_write
+from pipeline.core.atomic import atomic_write
+from pipeline.core.errors import InputError
 
 log = logging.getLogger(__name__)
 

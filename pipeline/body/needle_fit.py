@@ -51,8 +51,8 @@ from pipeline.body.mesh import BodyMesh
 from pipeline.body.needle import NeedleLayout, contour_correspondence, disk_basis
 from pipeline.body.skinning import skin_mesh
 from pipeline.camera.model import Camera, common_size
-from pipeline.errors import InputError
-from pipeline.progress import Progress, report
+from pipeline.core.errors import InputError
+from pipeline.core.progress import Progress, report
 from pipeline.render.raster import render_labels, render_silhouette
 from pipeline.render.scene import Projector, project_vertices
 

@@ -21,7 +21,7 @@ import numpy as np
 
 from pipeline.body.mesh import BodyMesh
 from pipeline.body.skeleton import BodySkeleton
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
 
 REFERENCE_HEIGHT = 1.75  # metres: the radii below are for this stature
 

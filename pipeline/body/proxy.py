@@ -23,11 +23,11 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.blender_job import BlenderJob, run_job
 from pipeline.body.mesh import BodyMesh, top_k_weights
 from pipeline.body.segments import SEGMENT_BONES
-from pipeline.errors import InputError, MissingInputError
-from pipeline.io.atomic import atomic_save
+from pipeline.core.atomic import atomic_save
+from pipeline.core.blender_job import BlenderJob, run_job
+from pipeline.core.errors import InputError, MissingInputError
 
 log = logging.getLogger(__name__)
 

@@ -43,10 +43,10 @@ from pipeline.body.measure import (
     unique_edges,
 )
 from pipeline.body.rig_placement import JointPlacement, rig_vertex_sets
-from pipeline.errors import InputError, MissingInputError
-from pipeline.io.atomic import atomic_save
-from pipeline.progress import Progress, report
-from pipeline.validate import as_rng
+from pipeline.core.atomic import atomic_save
+from pipeline.core.errors import InputError, MissingInputError
+from pipeline.core.progress import Progress, report
+from pipeline.core.validate import as_rng
 
 log = logging.getLogger(__name__)
 

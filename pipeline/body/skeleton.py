@@ -21,7 +21,7 @@ Conventions
     position is ``rest_positions[0] + pose[:, 0:3]``.
   * Other DOFs: radians. A joint with DOFs ``q1..qk`` (listed order) and signed axes ``s_i e_i``
     turns by ``R = R_e1(s1 q1) ... R_ek(sk qk)``: intrinsic Euler angles in the joint's
-    ``rotation_order`` (pipeline/body/rotations.py), with signs chosen so that a positive angle is
+    ``rotation_order`` (pipeline/core/rotations.py), with signs chosen so that a positive angle is
     the named anatomical motion on both sides of the body (see each DOF's ``meaning``).
 
 - ``rest_angles`` are the anatomical angles of the rest pose itself, measured from the anatomical
@@ -41,10 +41,10 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.body import rotations as rot
-from pipeline.errors import InputError
-from pipeline.io.text import read_toml
-from pipeline.resources import asset_path
+from pipeline.core import rotations as rot
+from pipeline.core.errors import InputError
+from pipeline.core.resources import asset_path
+from pipeline.core.text import read_toml
 
 log = logging.getLogger(__name__)
 

@@ -22,7 +22,7 @@ import numpy as np
 from pipeline.body.kinematics import forward_kinematics, skinning_transforms
 from pipeline.body.mesh import BodyMesh
 from pipeline.body.skeleton import BodySkeleton
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
 
 log = logging.getLogger(__name__)
 

@@ -34,8 +34,8 @@ from pipeline.body.mesh import BodyMesh, top_k_weights
 from pipeline.body.proxy import load_proxy
 from pipeline.body.segments import BONE_TO_JOINT, END_SITES, SEGMENT_BONES, SEGMENT_JOINT
 from pipeline.body.skeleton import load_skeleton
-from pipeline.errors import InputError, MissingInputError
-from pipeline.io.atomic import atomic_save, atomic_write
+from pipeline.core.atomic import atomic_save, atomic_write
+from pipeline.core.errors import InputError, MissingInputError
 
 log = logging.getLogger(__name__)
 

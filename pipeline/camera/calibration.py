@@ -40,8 +40,8 @@ from typing import Any
 import numpy as np
 
 from pipeline.camera.model import Camera, rodrigues_to_matrix
-from pipeline.errors import InputError, MissingInputError
-from pipeline.io.atomic import atomic_write
+from pipeline.core.atomic import atomic_write
+from pipeline.core.errors import InputError, MissingInputError
 
 log = logging.getLogger(__name__)
 

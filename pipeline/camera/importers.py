@@ -43,7 +43,7 @@ from pipeline.camera.calibration import (
     write_calibration,
 )
 from pipeline.camera.model import Camera, rodrigues_to_matrix
-from pipeline.errors import InputError, MissingInputError
+from pipeline.core.errors import InputError, MissingInputError
 
 log = logging.getLogger(__name__)
 

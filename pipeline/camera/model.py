@@ -38,8 +38,8 @@ import cv2
 import numba as nb
 import numpy as np
 
-from pipeline.errors import InputError
-from pipeline.validate import as_array, check_trailing_shape
+from pipeline.core.errors import InputError
+from pipeline.core.validate import as_array, check_trailing_shape
 
 log = logging.getLogger(__name__)
 

@@ -7,7 +7,7 @@ import importlib
 import json
 import sys
 
-from pipeline.io.atomic import atomic_write
+from pipeline.core.atomic import atomic_write
 
 BENCHES = ("io", "body", "optimisers", "render", "likelihood", "sessions", "track", "needle")
 

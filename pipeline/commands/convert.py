@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
 from pipeline.io.motion import Motion, parse_frame_range
 
 log = logging.getLogger(__name__)

@@ -6,7 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-from pipeline.errors import MissingInputError
+from pipeline.core.errors import MissingInputError
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -24,8 +24,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from pipeline.core.atomic import atomic_write
     from pipeline.evaluate.metrics import format_table, mpjpe
-    from pipeline.io.atomic import atomic_write
     from pipeline.io.joints_csv import read_joints_csv
 
     pred_path = args.out / "joints.csv" if args.out.is_dir() else args.out

@@ -31,7 +31,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from pipeline.progress import ProgressBar
+    from pipeline.core.progress import ProgressBar
     from pipeline.track.init import InitConfig, run_init
 
     config = InitConfig(

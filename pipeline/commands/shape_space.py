@@ -1,6 +1,6 @@
 """``mocap shape-space build``: generate MakeHuman bodies in Blender and fit the PCA shape space.
 
-The Blender part is a Blender job (:mod:`pipeline.blender_job`: ``python -m
+The Blender part is a Blender job (:mod:`pipeline.core.blender_job`: ``python -m
 blender_addon.builders.shape_set``, bpy as a module), so ``pipeline`` itself never imports bpy. The
 result is cached in ``$MOCAP_CACHE/shape_space.npz`` and rebuilt only when asked (``--force`` or a new
 ``--out``).
@@ -12,10 +12,10 @@ import argparse
 import json
 from pathlib import Path
 
-from pipeline.blender_job import BlenderJob, run_job
 from pipeline.body import assets
 from pipeline.body import shape_space as ss
-from pipeline.errors import InputError
+from pipeline.core.blender_job import BlenderJob, run_job
+from pipeline.core.errors import InputError
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from pipeline.errors import InputError
-from pipeline.progress import ProgressBar
+from pipeline.core.errors import InputError
+from pipeline.core.progress import ProgressBar
 
 
 def _size(text: str) -> tuple[int, int]:

@@ -43,7 +43,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from pipeline.progress import ProgressBar
+    from pipeline.core.progress import ProgressBar
     from pipeline.texture.binding import BindingConfig
     from pipeline.texture.session import texture_session
 

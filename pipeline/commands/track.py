@@ -70,7 +70,7 @@ def config_from_args(args: argparse.Namespace):
 
 
 def run(args: argparse.Namespace) -> int:
-    from pipeline.progress import ProgressBar
+    from pipeline.core.progress import ProgressBar
     from pipeline.track.run import track_session
 
     config = config_from_args(args)  # refuse bad settings before opening anything

@@ -7,8 +7,8 @@ import os
 
 import numpy as np
 
+from pipeline.core.atomic import atomic_write
 from pipeline.evaluate.metrics import OVER_THRESHOLD_MM, MPJPEResult
-from pipeline.io.atomic import atomic_write
 
 
 def plot_mpjpe(result: MPJPEResult, path: str | os.PathLike, title: str = "") -> None:

@@ -7,6 +7,6 @@
 - :mod:`~pipeline.io.asf_amc`: Acclaim ASF / AMC readers and writers.
 - :mod:`~pipeline.io.joints_csv`: ``joints.csv``, per-frame world joint positions (DESIGN.md 6, 7).
 - :mod:`~pipeline.io.session`: capture SESSION folders: cameras, frames, clean plates, ground truth.
-- :mod:`~pipeline.io.text`: the one text reader of the parsers (and the TOML definitions).
-- :mod:`~pipeline.io.atomic`: atomic writes (temporary file, then rename).
+- :mod:`~pipeline.core.text`: the one text reader of the parsers (and the TOML definitions).
+- :mod:`~pipeline.core.atomic`: atomic writes (temporary file, then rename).
 """

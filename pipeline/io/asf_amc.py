@@ -42,8 +42,9 @@ from typing import Any
 
 import numpy as np
 
-from pipeline.errors import InputError, MissingInputError
-from pipeline.io.atomic import atomic_write
+from pipeline.core.atomic import atomic_write
+from pipeline.core.errors import InputError, MissingInputError
+from pipeline.core.text import read_text
 from pipeline.io.bvh import dfs_sorted, to_bvh_motion
 from pipeline.io.motion import (
     POSITION_CHANNELS,
@@ -53,7 +54,6 @@ from pipeline.io.motion import (
     Skeleton,
     parse_length_unit,
 )
-from pipeline.io.text import read_text
 
 log = logging.getLogger(__name__)
 

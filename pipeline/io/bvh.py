@@ -10,7 +10,7 @@ Conventions (DESIGN.md section 3)
 - Position channels replace the matching offset component (the root's are its absolute position).
 - The writer uses ``Zrotation Xrotation Yrotation`` by default (``order=None`` keeps each joint's
   declared channels, bit for bit), fixed ``%.6f``, ``"\\n"`` line ends, tabs, and keeps Euler angles
-  continuous frame to frame. It writes through :func:`pipeline.io.atomic.atomic_write`.
+  continuous frame to frame. It writes through :func:`pipeline.core.atomic.atomic_write`.
 
 Reading is fast: the MOTION block is converted by numpy in one call; line-by-line checking that names
 the file, line and what was expected runs only when that fails. :func:`parse_bvh_reference` is the
@@ -26,8 +26,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pipeline.errors import InputError
-from pipeline.io.atomic import atomic_write
+from pipeline.core.atomic import atomic_write
+from pipeline.core.errors import InputError
+from pipeline.core.text import read_text
 from pipeline.io.motion import (
     POSITION_CHANNELS,
     ROTATION_CHANNELS,
@@ -39,7 +40,6 @@ from pipeline.io.motion import (
     parse_length_unit,
 )
 from pipeline.io.motion_fk import local_transforms
-from pipeline.io.text import read_text
 
 log = logging.getLogger(__name__)
 
@@ -470,7 +470,7 @@ def to_bvh_motion(motion: Motion, order: str | None = DEFAULT_ORDER, units: str 
 
 def _matrix_to_euler_degrees(matrices: np.ndarray, order: str) -> np.ndarray:
     """(F, ..., 3, 3) rotations to continuous intrinsic Euler angles (F, ..., 3) in degrees."""
-    from pipeline.body.rotations import matrix_to_euler  # noqa: PLC0415 (added by the rotations module)
+    from pipeline.core.rotations import matrix_to_euler  # noqa: PLC0415 (added by the rotations module)
 
     ang = np.degrees(matrix_to_euler(matrices, order, extrinsic=False))
     return make_euler_continuous(ang, order)

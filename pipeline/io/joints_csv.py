@@ -12,11 +12,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.errors import InputError, MissingInputError
-from pipeline.io.atomic import atomic_write
+from pipeline.core.atomic import atomic_write
+from pipeline.core.errors import InputError, MissingInputError
+from pipeline.core.validate import as_array
 from pipeline.io.motion import Motion
 from pipeline.io.motion_fk import motion_positions
-from pipeline.validate import as_array
 
 HEADER = "frame,joint,x,y,z"
 

@@ -14,9 +14,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.body.rotations import AXES, axis_rotation, euler_to_matrix
+from pipeline.core.rotations import AXES, axis_rotation, euler_to_matrix
+from pipeline.core.validate import as_array
 from pipeline.io.motion import LENGTH_CHANNEL, POSITION_CHANNELS, Joint, Motion, Skeleton
-from pipeline.validate import as_array
 
 # file frame (Y up) -> world frame (Z up): (x, y, z) -> (x, -z, y)
 FILE_TO_WORLD = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
@@ -74,7 +74,7 @@ def _channel_rotation_soa(joint: Joint, degrees: np.ndarray) -> np.ndarray:
 
     Each elementary rotation is applied as an update of two columns (intrinsic, ``M R``) or two rows
     (extrinsic, ``R M``) of contiguous per-frame vectors instead of a full 3x3 product. Tested against
-    :func:`pipeline.body.rotations.euler_to_matrix` for all orders.
+    :func:`pipeline.core.rotations.euler_to_matrix` for all orders.
     """
     rad = np.radians(np.asarray(degrees, dtype=np.float64)).T  # (k, F)
     n = rad.shape[1]

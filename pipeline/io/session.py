@@ -32,8 +32,8 @@ import numpy as np
 from pipeline.camera.calibration import Calibration
 from pipeline.camera.importers import find_calibration_file, load_calibration, natural_key
 from pipeline.camera.model import Camera
-from pipeline.errors import InputError, MissingInputError
-from pipeline.progress import Progress, report
+from pipeline.core.errors import InputError, MissingInputError
+from pipeline.core.progress import Progress, report
 
 log = logging.getLogger(__name__)
 

@@ -24,7 +24,7 @@ import logging
 import numba as nb
 import numpy as np
 
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
 
 log = logging.getLogger(__name__)
 

@@ -51,8 +51,8 @@ import numpy as np
 import pywt
 from scipy import fft as sfft
 
-from pipeline.errors import InputError
-from pipeline.validate import as_rng
+from pipeline.core.errors import InputError
+from pipeline.core.validate import as_rng
 
 log = logging.getLogger(__name__)
 

@@ -33,8 +33,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from pipeline.errors import InputError
-from pipeline.validate import as_rng
+from pipeline.core.errors import InputError
+from pipeline.core.validate import as_rng
 
 log = logging.getLogger(__name__)
 

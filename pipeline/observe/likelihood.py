@@ -37,7 +37,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
+from pipeline.core.validate import as_rng
 from pipeline.observe import compressive as cs
 from pipeline.observe.colour import ciede2000_mean_fast, delta_e
 from pipeline.observe.distance import RelaxationSchedule, relax
@@ -52,7 +53,6 @@ from pipeline.render.fused import (
 )
 from pipeline.render.raster import render_colour
 from pipeline.render.scene import SENTINEL_L, Scene
-from pipeline.validate import as_rng
 
 log = logging.getLogger(__name__)
 

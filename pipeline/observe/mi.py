@@ -26,7 +26,7 @@ import numba as nb
 import numpy as np
 from scipy import ndimage
 
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
 
 log = logging.getLogger(__name__)
 

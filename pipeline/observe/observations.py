@@ -21,12 +21,12 @@ import cv2
 import numpy as np
 
 from pipeline.camera.model import Camera
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
+from pipeline.core.progress import Progress
 from pipeline.io.session import Session, estimate_background
 from pipeline.observe.colour import rgb_to_lab_fast
 from pipeline.observe.distance import outside_distance
 from pipeline.observe.silhouette import BackgroundConfig, clean_mask, foreground_lab, smooth_silhouette
-from pipeline.progress import Progress
 
 log = logging.getLogger(__name__)
 

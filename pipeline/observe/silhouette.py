@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
 from pipeline.observe.colour import delta_e_lab, rgb_to_lab_fast
 from pipeline.observe.distance import inside_distance, outside_distance
 

@@ -12,14 +12,14 @@ from __future__ import annotations
 import numpy as np
 
 from pipeline.body.primitives import capsule_body
-from pipeline.body.rotations import euler_to_matrix
 from pipeline.body.skeleton import load_skeleton
 from pipeline.body.skinning import skin_mesh
 from pipeline.camera.model import Camera
+from pipeline.core.rotations import euler_to_matrix
+from pipeline.core.validate import as_rng
 from pipeline.observe.colour import rgb_to_lab
 from pipeline.observe.observations import FrameObservations
 from pipeline.render.scene import Scene
-from pipeline.validate import as_rng
 
 
 def ring_cameras(n: int = 4, size: tuple[int, int] = (160, 120), radius: float = 4.0, height: float = 1.2,

@@ -43,7 +43,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
 from pipeline.optimise.annealing import AnnealedParticleFilter, solve_lambda, survival_rate
 from pipeline.optimise.base import Energy, EnergyCounter, Optimiser, OptimiseResult
 from pipeline.optimise.bounds import Bounds

@@ -35,11 +35,11 @@ from typing import ClassVar
 
 import numpy as np
 
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
+from pipeline.core.validate import as_array, as_rng
 from pipeline.optimise.bounds import Bounds
 from pipeline.optimise.perturbation import AdditivePerturbation, Perturbation
 from pipeline.optimise.sampling import starting_particles
-from pipeline.validate import as_array, as_rng
 
 Energy = Callable[[np.ndarray], np.ndarray]
 """A batched energy: ``(N, D) float64 -> (N,) float64`` (lower is better, ``inf`` allowed)."""

@@ -17,8 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.errors import InputError
-from pipeline.validate import as_array
+from pipeline.core.errors import InputError
+from pipeline.core.validate import as_array
 
 BOUND_RULES = ("reflect", "clip")
 

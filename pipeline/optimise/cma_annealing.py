@@ -49,7 +49,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
 from pipeline.optimise.annealing import solve_lambda, weights_from_energies
 from pipeline.optimise.base import Optimiser, OptimiseResult, Problem
 from pipeline.optimise.bounds import enforce

@@ -15,8 +15,8 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from pipeline.body import rotations
-from pipeline.errors import InputError
+from pipeline.core import rotations
+from pipeline.core.errors import InputError
 
 
 @runtime_checkable
@@ -49,7 +49,7 @@ class TangentPerturbation:
         one joint, in the order the axes appear in ``order``. Columns in no triple are perturbed
         additively. The noise of the angle about axis ``order[k]`` becomes the rotation-vector
         component about that (signed) axis of the joint's frame.
-    order : Euler order string of those angles (``pipeline.body.rotations``), e.g. ``"ZXY"``.
+    order : Euler order string of those angles (``pipeline.core.rotations``), e.g. ``"ZXY"``.
     orders : optional per-triple orders (joints of a skeleton differ), overriding ``order``.
     signs : optional per-triple signs: a joint turns by ``euler(signs * angles, order)`` (the
         skeleton's signed anatomical axes, pipeline/body/skeleton.py).

@@ -28,7 +28,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
 from pipeline.optimise.base import Optimiser, OptimiseResult, Problem
 from pipeline.optimise.bounds import enforce
 

@@ -19,7 +19,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
 
 Resampler = Callable[[np.ndarray, np.random.Generator, int | None], np.ndarray]
 

@@ -11,11 +11,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
+from pipeline.core.validate import as_array
 from pipeline.optimise.bounds import Bounds, enforce
 from pipeline.optimise.perturbation import Perturbation
 from pipeline.optimise.resampling import systematic
-from pipeline.validate import as_array
 
 
 def psd_sqrt(cov: np.ndarray) -> np.ndarray:

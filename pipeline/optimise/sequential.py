@@ -12,11 +12,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
+from pipeline.core.validate import as_array, as_rng
 from pipeline.optimise.base import Energy, Optimiser, OptimiseResult, check_problem
 from pipeline.optimise.bounds import Bounds, enforce
 from pipeline.optimise.perturbation import Perturbation
-from pipeline.validate import as_array, as_rng
 
 
 @dataclass(frozen=True)

@@ -30,7 +30,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
+from pipeline.core.validate import as_array
 from pipeline.render.raster import (
     DEFAULT_NEAR,
     _check_near,
@@ -44,7 +45,6 @@ from pipeline.render.raster import (
     snap_vertices,
     zbuffer_pass,
 )
-from pipeline.validate import as_array
 
 __all__ = [
     "ColourTarget",

@@ -61,8 +61,8 @@ import numba
 import numpy as np
 from numba import njit, prange
 
-from pipeline.errors import InputError
-from pipeline.validate import as_array, check_shape
+from pipeline.core.errors import InputError
+from pipeline.core.validate import as_array, check_shape
 
 SUBPIXEL_BITS = 8
 SUBPIXEL = 1 << SUBPIXEL_BITS

@@ -28,9 +28,9 @@ import numba as nb
 import numpy as np
 
 from pipeline.camera.model import common_size, project_points, project_reference, rodrigues_to_matrix
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
+from pipeline.core.validate import as_array, check_trailing_shape
 from pipeline.render.raster import render_colour, render_silhouette, render_visibility
-from pipeline.validate import as_array, check_trailing_shape
 
 __all__ = ["SENTINEL_L", "Projector", "Scene", "camera_arrays", "face_labels_from_vertex_labels",
            "flatten_views", "project_vertices"]

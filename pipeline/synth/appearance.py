@@ -15,7 +15,7 @@ import numpy as np
 
 from pipeline.body.mesh import BodyMesh
 from pipeline.body.skeleton import BodySkeleton
-from pipeline.validate import as_rng
+from pipeline.core.validate import as_rng
 
 GARMENTS = ("skin", "hair", "shirt", "trousers", "shoes")
 

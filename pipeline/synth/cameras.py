@@ -14,7 +14,7 @@ import numpy as np
 
 from pipeline.camera.calibration import Calibration
 from pipeline.camera.model import Camera
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
 
 
 @dataclass(frozen=True)

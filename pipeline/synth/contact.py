@@ -9,8 +9,8 @@ import cv2
 import numpy as np
 
 from pipeline.camera.calibration import read_calibration
-from pipeline.errors import MissingInputError
-from pipeline.io.atomic import atomic_save
+from pipeline.core.atomic import atomic_save
+from pipeline.core.errors import MissingInputError
 
 
 def contact_sheet(

@@ -1,7 +1,7 @@
 """The realistic synthetic renderer (``mocap synth --renderer cycles``): Blender Cycles as a Blender job.
 
 ``pipeline`` never imports bpy: the posed meshes, garment colours, room tints and the calibration go
-to ``python -m blender_addon.synth_cycles JOB.npz OUT`` (a job of :mod:`pipeline.blender_job`: the
+to ``python -m blender_addon.synth_cycles JOB.npz OUT`` (a job of :mod:`pipeline.core.blender_job`: the
 same interpreter, bpy as a module) as plain arrays; that script builds a closed room (checkered floor,
 brick walls, ceiling), three area lights and the performer (per-vertex albedo into a cloth-like
 Principled BSDF), renders the clean plates and every frame from every camera with Cycles on the CPU
@@ -31,13 +31,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from pipeline.blender_job import BlenderJob, bpy_available, run_job
 from pipeline.camera.model import Camera, common_size
-from pipeline.errors import InputError
-from pipeline.progress import Progress
+from pipeline.core.blender_job import BlenderJob, bpy_available, run_job
+from pipeline.core.errors import InputError
+from pipeline.core.progress import Progress
+from pipeline.core.validate import as_rng
 from pipeline.render.raster import render_visibility
 from pipeline.render.scene import project_vertices
-from pipeline.validate import as_rng
 
 log = logging.getLogger(__name__)
 
@@ -135,7 +135,7 @@ def run_blender(job: dict[str, np.ndarray], out: Path, *, timeout_s: float | Non
     """Run the Blender side on ``job`` (arrays as :mod:`blender_addon.synth_cycles` documents them).
 
     Returns the timing record the script writes (seconds per plate, per image, per coverage image).
-    Raises :class:`pipeline.blender_job.BlenderJobError` (a ``RuntimeError``) with Blender's last error
+    Raises :class:`pipeline.core.blender_job.BlenderJobError` (a ``RuntimeError``) with Blender's last error
     line when the job fails or runs past ``timeout_s``.
     """
     if not cycles_available():

@@ -15,10 +15,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.camera.model import Camera
+from pipeline.core.validate import as_rng
 from pipeline.render.raster import render_colour, render_visibility
 from pipeline.render.scene import project_vertices
 from pipeline.synth.appearance import vertex_normals
-from pipeline.validate import as_rng
 
 KEY_LIGHT = np.array([0.35, -0.55, 0.76])  # towards the light: above, in front, to the left
 AMBIENT = 0.45

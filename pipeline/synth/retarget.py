@@ -29,10 +29,10 @@ from scipy.optimize import least_squares
 from pipeline.body.kinematics import joint_positions
 from pipeline.body.limits import JointLimits
 from pipeline.body.skeleton import BodySkeleton
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
+from pipeline.core.progress import Progress, report
 from pipeline.io.motion import Motion
 from pipeline.io.motion_fk import motion_positions
-from pipeline.progress import Progress, report
 
 log = logging.getLogger(__name__)
 

@@ -33,16 +33,16 @@ from pipeline.body.kinematics import joint_positions
 from pipeline.body.limits import load_joint_limits
 from pipeline.body.loader import Body, capsule_subject, save_capsule_subject
 from pipeline.camera.calibration import write_calibration
-from pipeline.errors import InputError, MissingInputError
+from pipeline.core.errors import InputError, MissingInputError
+from pipeline.core.progress import Progress, report
+from pipeline.core.validate import as_rng
 from pipeline.io.joints_csv import JointPositions, write_joints_csv
 from pipeline.io.motion import Motion
-from pipeline.progress import Progress, report
 from pipeline.synth.appearance import make_appearance
 from pipeline.synth.cameras import RingRig
 from pipeline.synth.cycles_render import CyclesSettings, render_session_frames
 from pipeline.synth.raster_render import make_room, render_performer, render_plates
 from pipeline.synth.retarget import resample, retarget
-from pipeline.validate import as_rng
 
 log = logging.getLogger(__name__)
 

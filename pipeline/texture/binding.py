@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
 from pipeline.render.raster import render_depth
 from pipeline.render.scene import project_vertices
 from pipeline.texture.fill import one_ring_adjacency

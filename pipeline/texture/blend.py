@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
 from pipeline.render.raster import render_colour, render_visibility
 from pipeline.render.scene import project_vertices
 from pipeline.texture.binding import Binding, Weld, sample_bilinear, weld_vertices

@@ -19,7 +19,7 @@ import numpy as np
 from scipy import sparse
 from scipy.sparse.linalg import splu
 
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
 from pipeline.observe.colour import rgb_to_lab
 from pipeline.texture.blend import AtlasRaster, rasterise_atlas
 

@@ -28,9 +28,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from pipeline.errors import InputError, MissingInputError
-from pipeline.io.atomic import atomic_save, atomic_write
-from pipeline.progress import Progress, report
+from pipeline.core.atomic import atomic_save, atomic_write
+from pipeline.core.errors import InputError, MissingInputError
+from pipeline.core.progress import Progress, report
 from pipeline.texture.binding import BindingConfig, bind_vertices, weld_vertices
 from pipeline.texture.blend import TextureResult, blend_texture, rasterise_atlas
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from pipeline.body.proxy import bind_to_surface, interpolate
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
 from pipeline.texture.binding import sample_bilinear
 from pipeline.texture.blend import rasterise_atlas
 from pipeline.texture.fill import fill_gutter

@@ -14,8 +14,8 @@ from __future__ import annotations
 import numpy as np
 
 from pipeline.body.kinematics import forward_kinematics
-from pipeline.body.rotations import matrix_to_euler
 from pipeline.body.skeleton import BodySkeleton
+from pipeline.core.rotations import matrix_to_euler
 from pipeline.io.motion import Joint, Motion, Skeleton, make_euler_continuous
 from pipeline.io.motion_fk import FILE_TO_WORLD, world_to_file
 

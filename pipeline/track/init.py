@@ -40,11 +40,11 @@ from pipeline.body.limits import load_joint_limits
 from pipeline.body.loader import Body, capsule_subject, load_body, save_capsule_subject
 from pipeline.body.skeleton import load_skeleton
 from pipeline.camera.model import triangulate
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
+from pipeline.core.progress import Progress, report
 from pipeline.observe.likelihood import make_likelihood
 from pipeline.observe.observations import FrameObservations, ObservationConfig, Observer
 from pipeline.optimise import CMAES, Bounds, CMAAnnealing
-from pipeline.progress import Progress, report
 from pipeline.render.scene import Scene, project_vertices
 from pipeline.track.needle_init import fit_needle_subject
 from pipeline.track.overlay import contour_overlay, model_silhouettes, write_png
@@ -576,7 +576,7 @@ def run_init(
         truth = json.loads(gt.read_text(encoding="utf-8"))
         if "measured_height_m" in truth:
             summary["true_height_m"] = truth["measured_height_m"]
-    from pipeline.io.atomic import atomic_write
+    from pipeline.core.atomic import atomic_write
 
     with atomic_write(out / "init" / "summary.json") as fh:
         json.dump(summary, fh, indent=1)

@@ -29,8 +29,8 @@ from pipeline.body.needle import (
 from pipeline.body.needle_fit import FitInfo, NeedleFitConfig, fit_needles
 from pipeline.body.skeleton import BodySkeleton, load_skeleton
 from pipeline.camera.model import Camera
+from pipeline.core.progress import Progress
 from pipeline.observe.observations import ObservationConfig, Observer
-from pipeline.progress import Progress
 from pipeline.track.run import open_session
 
 log = logging.getLogger(__name__)

@@ -15,8 +15,8 @@ import numpy as np
 from pipeline import __version__
 from pipeline.body.kinematics import joint_positions
 from pipeline.body.loader import Body
+from pipeline.core.atomic import atomic_save, atomic_write
 from pipeline.io.asf_amc import write_asf_amc
-from pipeline.io.atomic import atomic_save, atomic_write
 from pipeline.io.bvh import write_bvh
 from pipeline.io.joints_csv import JointPositions, write_joints_csv
 from pipeline.track.export import poses_to_motion

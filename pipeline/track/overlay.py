@@ -8,7 +8,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from pipeline.io.atomic import atomic_write
+from pipeline.core.atomic import atomic_write
 from pipeline.render.raster import render_silhouette
 from pipeline.render.scene import project_vertices
 

@@ -10,11 +10,11 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.body.loader import load_body
-from pipeline.errors import InputError
+from pipeline.core.errors import InputError
+from pipeline.core.progress import Progress
 from pipeline.io.motion import parse_frame_range
 from pipeline.io.session import Session
 from pipeline.observe.observations import ObservationConfig, Observer
-from pipeline.progress import Progress
 from pipeline.track.outputs import write_outputs
 from pipeline.track.tracker import TrackConfig, Tracker
 

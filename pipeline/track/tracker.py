@@ -41,8 +41,9 @@ import numpy as np
 from pipeline.body.kinematics import pose_mean
 from pipeline.body.limits import load_joint_limits
 from pipeline.body.loader import Body
-from pipeline.errors import InputError
-from pipeline.io.atomic import atomic_save
+from pipeline.core.atomic import atomic_save
+from pipeline.core.errors import InputError
+from pipeline.core.progress import Progress, report
 from pipeline.observe.likelihood import LIKELIHOODS, Likelihood, WeightedSum, make_likelihood
 from pipeline.observe.observations import Observer
 from pipeline.optimise import (
@@ -54,7 +55,6 @@ from pipeline.optimise import (
     TangentPerturbation,
     TrackingState,
 )
-from pipeline.progress import Progress, report
 from pipeline.render.scene import Scene
 
 log = logging.getLogger(__name__)

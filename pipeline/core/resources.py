@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-_PACKAGE = Path(__file__).resolve().parent
+_PACKAGE = Path(__file__).resolve().parents[1]  # pipeline/
 PACKAGED_ASSETS = _PACKAGE / "_assets"  # in an installed wheel
 REPO_ASSETS = _PACKAGE.parent / "assets"  # in a checkout (also an editable install)
 

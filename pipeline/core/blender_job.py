@@ -34,8 +34,8 @@ from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 
-from pipeline.errors import MocapError
-from pipeline.progress import Progress, report
+from pipeline.core.errors import MocapError
+from pipeline.core.progress import Progress, report
 
 log = logging.getLogger(__name__)
 
