@@ -7,6 +7,7 @@ import tomllib
 
 import numpy as np
 import pytest
+import tomli_w
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -88,13 +89,19 @@ error = 0.0
 """
 
 
-def test_reads_aniposelib_file_and_warns_about_millimetres(tmp_path, caplog):
+def test_reads_aniposelib_file_and_refuses_millimetres_with_the_fix(tmp_path):
     path = tmp_path / "calibration.toml"
     path.write_text(ANIPOSELIB_FILE)
-    calib = read_calibration(path)
-    assert calib.names == ["A", "B"]
-    assert "millimetres" in caplog.text
+    with pytest.raises(InputError, match=r"look like mm; read it with --units mm") as info:
+        read_calibration(path)
+    assert str(path) in str(info.value) and "no metadata.units" in str(info.value)
+    # a wrong label does not make millimetres metres
+    labelled = tmp_path / "labelled.toml"
+    labelled.write_text(ANIPOSELIB_FILE + 'units = "m"\n')
+    with pytest.raises(InputError, match="labelled units = 'm'"):
+        read_calibration(labelled)
     mm = read_calibration(path, units="mm")
+    assert mm.names == ["A", "B"]
     np.testing.assert_allclose(mm["B"].t, [-2.0, 0.0, 2.0])
     np.testing.assert_allclose(mm["B"].center, [2.0, 0.0, 2.0], atol=1e-12)
     assert mm.metadata["adjusted"] is False
@@ -132,24 +139,43 @@ def test_units_and_y_up_are_converted(tmp_path):
     np.testing.assert_allclose(back[0].project(pts_zup), calib[0].project(pts_zup), atol=1e-9)
 
 
+def _set(key, value):
+    def edit(tables):
+        table, name = key.split(".")
+        tables[table][name] = value
+    return edit
+
+
+def _drop(key):
+    def edit(tables):
+        table, name = key.split(".")
+        del tables[table][name]
+    return edit
+
+
 @pytest.mark.parametrize(
     ("edit", "field", "message"),
     [
-        (lambda s: s.replace("matrix = ", "#matrix = ", 1), "cam_0.matrix", "missing camera matrix"),
-        (lambda s: s.replace("[[", "[[[", 1).replace("]]", "]]]", 1), "cam_0.matrix", "shape"),
-        (lambda s: s.replace("translation = [", "translation = [nan, ", 1), "cam_0.translation", "shape"),
-        (lambda s: s.replace("size = [640", "size = [nan", 1), "cam_0.size", "NaN"),
-        (lambda s: s.replace("size = [640", "size = [640.5", 1), "cam_0.size", "integers"),
-        (lambda s: s.replace("rotation = [", "rotation = [1.0, ", 1), "cam_0.rotation", "shape"),
-        (lambda s: s.replace("distortions = [", 'distortions = ["a", ', 1), "cam_0.distortions", "numbers"),
-        (lambda s: s.replace('units = "m"', 'units = "furlong"'), "metadata.units", "unknown units"),
-        (lambda s: s.replace("rotation = ", "#rotation = ", 1), "cam_0.rotation", "missing"),
+        (_drop("cam_0.matrix"), "cam_0.matrix", "missing camera matrix"),
+        (_set("cam_0.matrix", [[[1.0, 0.0, 320.0]], [[0.0, 1.0, 240.0]], [[0.0, 0.0, 1.0]]]), "cam_0.matrix",
+         "shape"),
+        (_set("cam_0.translation", [float("nan"), 0.0, 0.0, 4.0]), "cam_0.translation", "shape"),
+        (_set("cam_0.size", [float("nan"), 480]), "cam_0.size", "NaN"),
+        (_set("cam_0.size", [640.5, 480]), "cam_0.size", "integers"),
+        (_set("cam_0.rotation", [1.0, 0.0, 0.0, 0.0]), "cam_0.rotation", "shape"),
+        (_set("cam_0.distortions", ["a", 0.0, 0.0, 0.0, 0.0]), "cam_0.distortions", "numbers"),
+        (_set("metadata.units", "furlong"), "metadata.units", "unknown units"),
+        (_drop("cam_0.rotation"), "cam_0.rotation", "missing"),
+        (_set("cam_0.matrix", [[float("nan"), 0.0, 320.0], [0.0, 500.0, 240.0], [0.0, 0.0, 1.0]]),
+         "cam_0.matrix", "NaN"),
     ],
-)
+)  # fmt: skip
 def test_bad_files_name_file_and_field(tmp_path, edit, field, message):
     path = tmp_path / "calibration.toml"
     write_calibration(path, make_calibration(2))
-    path.write_text(edit(path.read_text()))
+    tables = tomllib.loads(path.read_text())
+    edit(tables)
+    path.write_text(tomli_w.dumps(tables))
     with pytest.raises(InputError) as info:
         read_calibration(path)
     assert info.value.field == field
@@ -157,15 +183,8 @@ def test_bad_files_name_file_and_field(tmp_path, edit, field, message):
     assert message in str(info.value)
 
 
-def test_nan_matrix_and_bad_toml(tmp_path):
+def test_bad_toml(tmp_path):
     path = tmp_path / "calibration.toml"
-    write_calibration(path, make_calibration(2))
-    text = path.read_text()
-    start = text.index("matrix = [[") + len("matrix = [[")
-    path.write_text(text[:start] + "nan" + text[text.index(",", start) :])
-    with pytest.raises(InputError, match="NaN") as info:
-        read_calibration(path)
-    assert info.value.field == "cam_0.matrix"
     path.write_text("[cam_0\nname = 1\n")
     with pytest.raises(InputError, match="not valid TOML") as info:
         read_calibration(path)
@@ -179,7 +198,7 @@ def test_write_is_atomic(tmp_path):
     write_calibration(path, make_calibration(2))
     before = path.read_text()
     bad = Calibration(make_calibration(2).cameras, {"thing": object()})
-    with pytest.raises(TypeError):
+    with pytest.raises(InputError, match="metadata.thing"):
         write_calibration(path, bad)
     assert path.read_text() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["calibration.toml"]
@@ -222,3 +241,14 @@ def test_reader_fuzz_raises_only_input_errors(tmp_path_factory, edits):
         read_calibration(path)
     except InputError as exc:
         assert exc.path == str(path)
+
+
+def test_nested_metadata_is_written_and_read_back(tmp_path):
+    # the hand-written writer raised on nested metadata; tomli-w writes it as sub-tables
+    meta = {"fps": 60.0, "source": "freemocap", "board": {"rows": 5, "square_m": 0.054, "dict": "4X4_1000"}}
+    calib = Calibration(make_calibration(2).cameras, meta)
+    path = tmp_path / "calibration.toml"
+    write_calibration(path, calib)
+    back = read_calibration(path)
+    assert back.metadata["board"] == meta["board"]
+    assert back.allclose(calib, atol=1e-12)

@@ -11,10 +11,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+import tomli_w
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from pipeline.camera.calibration import Calibration, read_calibration, write_calibration
+from pipeline.camera.calibration import Calibration, calibration_to_dict, read_calibration
 from pipeline.camera.importers import (
     convert_calibration,
     detect_format,
@@ -202,10 +203,11 @@ def test_convert_qualisys_to_calibration_toml(tmp_path):
 def test_pose2sim_toml_is_detected(tmp_path):
     calib = Calibration(tuple(_easymocap_cameras()))
     path = tmp_path / "Calib_board.toml"
-    write_calibration(path, calib)
-    text = path.read_text().replace('units = "m"\n', "").replace('up_axis = "z"\n', "")
-    text = text.replace(", 0.001]", "]")  # Pose2Sim writes 4 distortion coefficients
-    path.write_text(text)
+    tables = calibration_to_dict(calib)
+    del tables["metadata"]["units"], tables["metadata"]["up_axis"]
+    for key in ("cam_0", "cam_1", "cam_2"):
+        tables[key]["distortions"] = tables[key]["distortions"][:4]  # Pose2Sim writes 4 coefficients
+    path.write_text(tomli_w.dumps(tables))
     assert detect_format(path) == "pose2sim"
     back = load_calibration(path)
     assert back.metadata["source"] == "pose2sim"

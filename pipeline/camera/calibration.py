@@ -20,13 +20,15 @@ Reading accepts what aniposelib and Pose2Sim write: camera tables under any key 
 camera when it has ``matrix``), sizes written as floats (``1088.0``), 4 distortion coefficients,
 and extra metadata keys (``adjusted``, ``error``), which are kept. ``units`` of ``"mm"`` or
 ``"cm"`` are converted to metres; ``up_axis = "y"`` is converted to Z up with the BVH mapping
-``(x, y, z) -> (x, -z, y)``. A file without ``units`` is taken to be in metres (aniposelib uses the
-board's units, often millimetres: a warning is logged when the cameras look millimetres apart).
+``(x, y, z) -> (x, -z, y)``. A file without ``units`` is taken to be in metres. aniposelib and
+FreeMoCap use the board's units, often millimetres: a calibration whose cameras stand more than
+:data:`MAX_RIG_RADIUS_M` from their centroid once read is refused with the fix (``units="mm"``, or
+``mocap calibration convert FILE OUT --units mm``), whatever its ``units`` label says, unless the caller
+names the units explicitly. Writing goes through ``tomli-w``.
 """
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import os
@@ -38,6 +40,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import tomli_w
 
 from pipeline.camera.model import Camera, rodrigues_to_matrix
 from pipeline.errors import InputError, MissingInputError
@@ -46,6 +49,9 @@ from pipeline.io.atomic import atomic_write
 log = logging.getLogger(__name__)
 
 UNIT_SCALE = {"m": 1.0, "cm": 0.01, "mm": 0.001}
+# Camera rigs of this field (a room, a stage, a sports hall) fit in a 50 m radius; a calibration whose
+# cameras are further than this from their centroid was written in millimetres or centimetres.
+MAX_RIG_RADIUS_M = 50.0
 # world_zup = Y_TO_Z_UP @ world_yup, the BVH / Blender mapping (x, y, z) -> (x, -z, y)
 Y_TO_Z_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
 
@@ -178,8 +184,8 @@ def calibration_from_dict(
         calib = Calibration(tuple(cameras), meta)
     except InputError as exc:
         raise InputError(exc.message, path=path, field=exc.field) from None
-    if units is None and "units" not in meta_raw:
-        _warn_if_millimetres(calib, path)
+    if units is None:
+        check_units(calib, path, declared=meta_raw.get("units"))
     return calib
 
 
@@ -231,17 +237,29 @@ def _world_y_up_to_z_up(cam: Camera) -> Camera:
     return Camera(cam.name, cam.size, cam.K, cam.dist, cam.R @ Y_TO_Z_UP.T, cam.t, cam.fisheye)
 
 
-def _warn_if_millimetres(calib: Calibration, path: Any) -> None:
-    if len(calib) > 1:
-        centres = np.array([c.center for c in calib])
-        spread = float(np.linalg.norm(centres - centres.mean(axis=0), axis=1).max())
-        if spread > 50.0:
-            log.warning(
-                "%s: cameras are %.0f units from their centroid and the file has no metadata.units; "
-                "if it is in millimetres, read it with units='mm'",
-                path,
-                spread,
-            )
+def rig_radius(calib: Calibration) -> float:
+    """The largest distance of a camera centre from the cameras' centroid, metres (0 for one camera)."""
+    centres = np.array([c.center for c in calib])
+    return float(np.linalg.norm(centres - centres.mean(axis=0), axis=1).max())
+
+
+def check_units(calib: Calibration, path: Any = None, *, declared: object = None) -> None:
+    """Refuse a calibration whose cameras look millimetres (or centimetres) apart.
+
+    Raises InputError with the fix when the rig radius (:func:`rig_radius`) exceeds
+    :data:`MAX_RIG_RADIUS_M`; ``declared`` is the file's own ``units`` label, quoted in the message.
+    """
+    radius = rig_radius(calib)
+    if radius <= MAX_RIG_RADIUS_M:
+        return
+    guess = "mm" if radius / 1000.0 <= MAX_RIG_RADIUS_M else "cm"
+    label = f"labelled units = {declared!r}" if declared is not None else "no metadata.units"
+    raise InputError(
+        f"cameras stand {radius:.0f} m from their centroid ({label}): the translations look like {guess}; "
+        f"read it with --units {guess} (mocap calibration convert FILE OUT --units {guess})",
+        path=path,
+        field="translation",
+    )
 
 
 # ---------------------------------------------------------------------- writing
@@ -267,33 +285,27 @@ def calibration_to_dict(calib: Calibration) -> dict[str, Any]:
     return out
 
 
-def _toml_value(value: Any, where: str) -> str:
-    """One TOML value on one line (arrays inline, floats as their shortest round-trip repr)."""
-    if isinstance(value, bool | np.bool_):
-        return "true" if value else "false"
-    if isinstance(value, int | np.integer):
-        return str(int(value))
-    if isinstance(value, float | np.floating):
-        v = float(value)
-        return repr(v) if math.isfinite(v) else ("nan" if math.isnan(v) else ("inf" if v > 0 else "-inf"))
-    if isinstance(value, str):
-        return json.dumps(value, ensure_ascii=False)
-    if isinstance(value, list | tuple | np.ndarray):
-        return "[" + ", ".join(_toml_value(v, where) for v in value) + "]"
-    raise TypeError(f"{where}: cannot write a {type(value).__name__} to calibration.toml")
+def _plain(value: Any, where: str) -> Any:
+    """``value`` with numpy scalars and arrays turned into the Python types tomli-w writes."""
+    if isinstance(value, np.ndarray):
+        return [_plain(v, where) for v in value.tolist()]
+    if isinstance(value, np.bool_ | np.integer | np.floating):
+        return value.item()
+    if isinstance(value, Mapping):
+        return {str(k): _plain(v, f"{where}.{k}") for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_plain(v, where) for v in value]
+    if isinstance(value, bool | int | float | str):
+        return value
+    raise InputError(f"cannot write a {type(value).__name__} to calibration.toml", field=where)
 
 
 def calibration_to_toml(calib: Calibration) -> str:
-    """The text of :func:`write_calibration`: anipose layout, one line per field."""
-    lines: list[str] = []
-    for key, table in calibration_to_dict(calib).items():
-        if lines:
-            lines.append("")
-        lines.append(f"[{key}]")
-        for name, value in table.items():
-            bare = name.replace("_", "").replace("-", "").isalnum() and name.isascii()
-            lines.append(f"{name if bare else json.dumps(name)} = {_toml_value(value, f'{key}.{name}')}")
-    return "\n".join(lines) + "\n"
+    """The text of :func:`write_calibration`: anipose layout, one table per camera, then ``metadata``.
+
+    Floats are written as their shortest round-trip repr (tomli-w), nested metadata as sub-tables.
+    """
+    return tomli_w.dumps(_plain(calibration_to_dict(calib), "calibration"))
 
 
 def write_calibration(path: str | os.PathLike, calib: Calibration) -> None:

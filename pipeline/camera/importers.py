@@ -280,7 +280,8 @@ def read_qualisys(path: str | os.PathLike, *, binning_factor: int = 1) -> Calibr
         cu = (number("intrinsic", "centerPointU") / sub / binning_factor - left) * lines / 1080.0
         cv = (number("intrinsic", "centerPointV") / sub / binning_factor - top) * lines / 1080.0
         skew_node = tag.find("intrinsic")
-        skew = float(skew_node.get("skew", "0")) / sub * scale if skew_node is not None else 0.0
+        has_skew = skew_node is not None and skew_node.get("skew") is not None
+        skew = number("intrinsic", "skew") / sub * scale if has_skew else 0.0
         dist = [
             number("intrinsic", "radialDistortion1"),
             number("intrinsic", "radialDistortion2"),
