@@ -15,8 +15,16 @@ Qualisys ``.qca.txt``  XML. ``transform`` = camera pose in the world (rows ``r1j
 caliscope              ``camera_array.toml``: ``[cameras.N]`` with 3x3 ``rotation`` and
                        ``translation`` (world -> camera, metres) and raw-sensor ``matrix``
 EasyMocap              ``intri.yml`` (``K_<cam>``, ``dist_<cam>``, optional ``H_/W_<cam>``) and
-                       ``extri.yml`` (``R_<cam>`` Rodrigues or ``Rot_<cam>`` 3x3, ``T_<cam>``)
+                       ``extri.yml`` (``R_<cam>`` Rodrigues or ``Rot_<cam>`` 3x3, ``T_<cam>``); without
+                       ``H_/W_`` the sizes come from the frames beside the files (``videos/<cam>.*``
+                       or ``images/<cam>/``)
+FreeMoCap              a recording folder: ``*_camera_calibration.toml`` (anipose layout, in
+                       millimetres: the ChArUco square size's unit) and ``synchronized_videos/``
 =====================  ==========================================================================
+
+Every format goes through the same units check
+(:func:`pipeline.camera.calibration.check_units`): a rig that looks millimetres apart is refused with
+the fix, unless ``units`` is given.
 
 :func:`load_calibration` picks the reader from the file (or folder) and :func:`convert_calibration`
 writes any of them as ``calibration.toml``.
@@ -24,6 +32,7 @@ writes any of them as ``calibration.toml``.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
 import re
@@ -37,8 +46,10 @@ import cv2
 import numpy as np
 
 from pipeline.camera.calibration import (
+    UNIT_SCALE,
     Calibration,
     calibration_from_dict,
+    check_units,
     read_calibration,
     write_calibration,
 )
@@ -47,7 +58,14 @@ from pipeline.errors import InputError, MissingInputError
 
 log = logging.getLogger(__name__)
 
-FORMATS = ("anipose", "pose2sim", "qualisys", "caliscope", "easymocap")
+FORMATS = ("anipose", "pose2sim", "qualisys", "caliscope", "easymocap", "freemocap")
+FREEMOCAP_VIDEOS = "synchronized_videos"
+# frame files of a session or a dataset folder (also used by pipeline.io.session)
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
+VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm", ".m4v")
+# Qualisys camera models that film video; the others (Miqus M / Arqus / Oqus marker cameras) see only
+# markers. "none" is what Pose2Sim writes for converted calibrations.
+_QUALISYS_VIDEO_MODELS = ("video", "none")
 
 # Qualisys camera frame (x right, y up, looking along -z) -> OpenCV camera frame (y down, +z):
 # a rotation by pi about x, as Pose2Sim's calib_qca_fun does.
@@ -69,6 +87,8 @@ def detect_format(path: str | os.PathLike) -> str:
     """
     path = Path(path)
     name = path.name.lower()
+    if path.is_dir() and (path / FREEMOCAP_VIDEOS).is_dir() or name.endswith("_camera_calibration.toml"):
+        return "freemocap"
     if name.endswith(".qca.txt") or name.endswith(".qca"):
         return "qualisys"
     if name.endswith((".yml", ".yaml")):
@@ -102,6 +122,9 @@ def find_calibration_file(folder: str | os.PathLike) -> Path:
     ``calibration.toml``, ``camera_array.toml``, ``*.qca.txt``, ``intri.yml``, a single ``*.toml``.
     """
     folder = Path(folder)
+    freemocap = sorted(folder.glob("*_camera_calibration.toml"))
+    if len(freemocap) == 1:
+        return freemocap[0]
     for where in (folder, folder / "calibration"):
         if not where.is_dir():
             continue
@@ -123,34 +146,51 @@ def find_calibration_file(folder: str | os.PathLike) -> Path:
     )
 
 
-def load_calibration(path: str | os.PathLike, *, format: str | None = None, **options: Any) -> Calibration:
+def load_calibration(
+    path: str | os.PathLike, *, format: str | None = None, units: str | None = None, **options: Any
+) -> Calibration:
     """Read any supported calibration file (or the one in a folder) into a :class:`Calibration`.
 
     Parameters
     ----------
-    path : a calibration file, or a folder holding one (see :func:`find_calibration_file`).
+    path : a calibration file, or a folder holding one (see :func:`find_calibration_file`); a
+        FreeMoCap recording folder.
     format : force one of :data:`FORMATS` instead of detecting it.
-    **options : passed to the reader (``units`` for anipose, ``binning_factor`` for Qualisys,
-        ``sizes`` for EasyMocap, ``include_ignored`` for caliscope).
+    units : the length unit of the file's translations (``"m"``, ``"cm"``, ``"mm"``), overriding
+        the file's label and the format's default; without it a rig that looks millimetres apart is
+        refused with the fix.
+    **options : passed to the reader (``binning_factor`` and ``include_marker_cameras`` for
+        Qualisys, ``sizes`` for EasyMocap, ``include_ignored`` for caliscope).
     """
     path = Path(path)
-    if path.is_dir():
-        path = find_calibration_file(path)
-    if not path.exists():
-        raise MissingInputError("calibration file not found", path=path)
-    fmt = format or detect_format(path)
+    if path.is_dir() and (format == "freemocap" or (format is None and (path / FREEMOCAP_VIDEOS).is_dir())):
+        fmt = "freemocap"
+    else:
+        if path.is_dir():
+            path = find_calibration_file(path)
+        if not path.exists():
+            raise MissingInputError("calibration file not found", path=path)
+        fmt = format or detect_format(path)
     if fmt not in FORMATS:
         raise InputError(f"unknown format {fmt!r}; expected one of {FORMATS}", field="format")
+    if units is not None and units not in UNIT_SCALE:
+        raise InputError(f"unknown units {units!r}; expected one of {sorted(UNIT_SCALE)}", field="units")
     log.info("reading %s calibration %s", fmt, path)
-    if fmt == "anipose":
-        return read_calibration(path, **options)
-    if fmt == "pose2sim":
-        return read_pose2sim(path, **options)
-    if fmt == "qualisys":
-        return read_qualisys(path, **options)
-    if fmt == "caliscope":
-        return read_caliscope(path, **options)
-    return read_easymocap(path, **options)
+    if fmt in ("anipose", "pose2sim", "freemocap"):
+        reader = {"anipose": read_calibration, "pose2sim": read_pose2sim, "freemocap": read_freemocap}[fmt]
+        return reader(path, units=units, **options)
+    reader = {"qualisys": read_qualisys, "caliscope": read_caliscope, "easymocap": read_easymocap}[fmt]
+    calib = reader(path, **options)
+    if units is None:
+        check_units(calib, path)
+        return calib
+    return scale_translations(calib, UNIT_SCALE[units])
+
+
+def scale_translations(calib: Calibration, scale: float) -> Calibration:
+    """The same rig with every camera translation multiplied by ``scale`` (a change of length unit)."""
+    cams = tuple(dataclasses.replace(c, t=c.t * scale) for c in calib)
+    return Calibration(cams, calib.metadata)
 
 
 def convert_calibration(src: str | os.PathLike, dst: str | os.PathLike, **options: Any) -> Calibration:
@@ -192,7 +232,7 @@ def _camera(path: Path, field: str, **kwargs: Any) -> Camera:
 # ---------------------------------------------------------------------- Pose2Sim
 
 
-def read_pose2sim(path: str | os.PathLike, *, units: str | None = "m") -> Calibration:
+def read_pose2sim(path: str | os.PathLike, *, units: str | None = None) -> Calibration:
     """Read a Pose2Sim calibration ``.toml`` (anipose layout; translation in metres)."""
     path = Path(path)
     calib = calibration_from_dict(_load_toml(path), path=path, units=units)
@@ -204,7 +244,9 @@ def read_pose2sim(path: str | os.PathLike, *, units: str | None = "m") -> Calibr
 # ---------------------------------------------------------------------- Qualisys
 
 
-def read_qualisys(path: str | os.PathLike, *, binning_factor: int = 1) -> Calibration:
+def read_qualisys(
+    path: str | os.PathLike, *, binning_factor: int = 1, include_marker_cameras: bool = False
+) -> Calibration:
     """Read a Qualisys QTM calibration export (``.qca.txt``, XML).
 
     Parameters
@@ -212,6 +254,9 @@ def read_qualisys(path: str | os.PathLike, *, binning_factor: int = 1) -> Calibr
     path : the ``.qca.txt`` file.
     binning_factor : 2 when the video was recorded with 2x2 pixel binning (e.g. 540p), as in
         Pose2Sim's ``[calibration.convert.qualisys] binning_factor``.
+    include_marker_cameras : keep marker-only cameras too. By default only video cameras are read
+        (``model`` naming a video camera, e.g. ``"Miqus Video"``, or ``"none"`` as Pose2Sim writes):
+        a QTM system's marker cameras (``"Miqus M3"``, ``"Arqus A12"`` ...) film no images to track.
 
     Notes
     -----
@@ -243,12 +288,18 @@ def read_qualisys(path: str | os.PathLike, *, binning_factor: int = 1) -> Calibr
         raise InputError("no <cameras>/<camera> elements", path=path)
     if binning_factor <= 0:
         raise InputError(f"binning_factor must be positive, got {binning_factor}", field="binning_factor")
-    cameras = []
+    cameras: list[Camera] = []
+    skipped: list[str] = []
     for index, tag in enumerate(tags):
         name = tag.get("serial") or f"cam{index + 1:02d}"
         where = f"camera {name}"
         if tag.get("active", "1") == "0":
             log.info("%s: skipping inactive camera %s", path, name)
+            continue
+        model = (tag.get("model") or "none").strip()
+        if not include_marker_cameras and not any(v in model.lower() for v in _QUALISYS_VIDEO_MODELS):
+            log.info("%s: skipping marker-only camera %s (model %s)", path, name, model)
+            skipped.append(f"{name} ({model})")
             continue
 
         def number(element: str, attribute: str, _tag: ET.Element = tag, _where: str = where) -> float:
@@ -307,6 +358,12 @@ def read_qualisys(path: str | os.PathLike, *, binning_factor: int = 1) -> Calibr
             )
         )
     if not cameras:
+        if skipped:
+            raise InputError(
+                f"no video cameras: {len(skipped)} marker-only cameras ({', '.join(skipped[:4])}); "
+                "pass include_marker_cameras=True to read them anyway",
+                path=path,
+            )
         raise InputError("no active cameras", path=path)
     cameras.sort(key=lambda c: natural_key(c.name))
     return Calibration(tuple(cameras), {"source": "qualisys"})
@@ -323,8 +380,9 @@ def read_caliscope(path: str | os.PathLike, *, include_ignored: bool = False) ->
     sensor image (``rotation_count`` only affects caliscope's display). Verified on
     ``caliscope_4cam``: triangulating its ChArUco detections (``xy.csv``) with these cameras
     reprojects to under 1 px RMS. The world frame is caliscope's (often one camera's frame), so it
-    is not necessarily Z up. Cameras marked ``ignore = true`` are skipped unless
-    ``include_ignored``.
+    is not necessarily Z up (``mocap calibration align`` sets the floor). Cameras marked
+    ``ignore = true`` are skipped unless ``include_ignored``. ``fisheye = true`` cameras carry
+    OpenCV's fisheye ``k1..k4`` in ``distortions`` (read as such, not as ``k1, k2, p1, p2``).
     """
     path = Path(path)
     data = _load_toml(path)
@@ -349,11 +407,17 @@ def read_caliscope(path: str | os.PathLike, *, include_ignored: bool = False) ->
                     else ""
                 )
                 raise InputError(f"missing {required!r}{extra}", path=path, field=f"{where}.{required}")
+        fisheye = table.get("fisheye", False)
+        if not isinstance(fisheye, bool):
+            raise InputError(
+                f"fisheye must be true or false, got {fisheye!r}", path=path, field=f"{where}.fisheye"
+            )
         fields = {}
         for name, shapes in (
             ("size", [(2,)]),
             ("matrix", [(3, 3)]),
-            ("distortions", [(4,), (5,), (1, 5)]),
+            # fisheye: k1..k4 of OpenCV's fisheye model; else OpenCV's k1, k2, p1, p2[, k3]
+            ("distortions", [(4,), (1, 4)] if fisheye else [(4,), (5,), (1, 5)]),
             ("rotation", [(3, 3), (3,)]),
             ("translation", [(3,), (3, 1)]),
         ):
@@ -379,6 +443,7 @@ def read_caliscope(path: str | os.PathLike, *, include_ignored: bool = False) ->
                 dist=fields["distortions"].reshape(-1),
                 R=rot if rot.shape == (3, 3) else rodrigues_to_matrix(rot),
                 t=fields["translation"].reshape(3),
+                fisheye=fisheye,
             )
         )
     if not cameras:
@@ -401,9 +466,10 @@ def read_easymocap(
     ----------
     path : ``intri.yml`` or ``extri.yml`` (the other is taken from the same folder), or the folder.
     extri : the extrinsics file, when not beside ``path``.
-    sizes : image (width, height) per camera name, or one size for all; needed when the files
-        have no ``H_<cam>`` / ``W_<cam>`` entries (EasyMocap only writes them sometimes).
-        ``T_<cam>`` is in metres.
+    sizes : image (width, height) per camera name, or one size for all. By default the files'
+        ``H_<cam>`` / ``W_<cam>`` entries, else (EasyMocap writes them only sometimes) the size of
+        the first frame of ``videos/<cam>.*`` or ``images/<cam>/`` beside the files, as EasyMocap's
+        dataset folders hold them. ``T_<cam>`` is in metres.
     """
     path = Path(path)
     folder = path if path.is_dir() else path.parent
@@ -429,7 +495,7 @@ def read_easymocap(
             else:
                 R = _fs_mat(extri_fs, extri_path, f"Rot_{name}", [(3, 3)])
             t = _fs_mat(extri_fs, extri_path, f"T_{name}", [(3, 1), (1, 3)]).reshape(3)
-            size = _easymocap_size(intri_fs, intri_path, name, sizes)
+            size = _easymocap_size(intri_fs, intri_path, name, sizes, folder)
             cameras.append(
                 _camera(intri_path, f"camera {name}", name=name, size=size, K=K, dist=dist, R=R, t=t)
             )
@@ -480,7 +546,11 @@ def _fs_mat(fs: cv2.FileStorage, path: Path, key: str, shapes: list[tuple[int, i
 
 
 def _easymocap_size(
-    fs: cv2.FileStorage, path: Path, name: str, sizes: Mapping[str, tuple[int, int]] | tuple[int, int] | None
+    fs: cv2.FileStorage,
+    path: Path,
+    name: str,
+    sizes: Mapping[str, tuple[int, int]] | tuple[int, int] | None,
+    folder: Path,
 ) -> tuple[int, int]:
     if sizes is not None:
         if isinstance(sizes, Mapping):
@@ -491,10 +561,100 @@ def _easymocap_size(
             w, h = sizes
         return int(w), int(h)
     h_node, w_node = fs.getNode(f"H_{name}"), fs.getNode(f"W_{name}")
-    if h_node.empty() or w_node.empty():
+    if not (h_node.empty() or w_node.empty()):
+        return int(w_node.real()), int(h_node.real())
+    size = first_frame_size(folder, name)
+    if size is None:
         raise InputError(
-            "no image size in the file (H_/W_ entries); pass sizes={camera: (width, height)}",
+            f"no image size for camera {name!r}: no H_/W_ entries and no frames in videos/{name}.* or "
+            f"images/{name}/ beside the file; pass sizes={{camera: (width, height)}}",
             path=path,
             field=f"H_{name}",
         )
-    return int(w_node.real()), int(h_node.real())
+    log.info("camera %s: image size %dx%d taken from its frames", name, *size)
+    return size
+
+
+def first_frame_size(folder: Path, name: str) -> tuple[int, int] | None:
+    """(width, height) of camera ``name``'s first frame in ``folder/videos/<name>.*`` or
+    ``folder/images/<name>/`` (EasyMocap's dataset layout); None when there is neither."""
+    videos = sorted(f for f in (folder / "videos").glob(f"{name}.*") if f.suffix.lower() in VIDEO_SUFFIXES)
+    images = folder / "images" / name
+    frames = (
+        sorted(
+            (f for f in images.iterdir() if f.suffix.lower() in IMAGE_SUFFIXES),
+            key=lambda f: natural_key(f.name),
+        )
+        if images.is_dir()
+        else []
+    )
+    if videos:
+        cap = cv2.VideoCapture(str(videos[0]), cv2.CAP_FFMPEG)
+        try:
+            ok, frame = cap.read()
+        finally:
+            cap.release()
+        if not ok or frame is None:
+            raise InputError(
+                "cannot decode the first frame (corrupt file or unsupported codec)", path=videos[0]
+            )
+    elif frames:
+        frame = cv2.imread(str(frames[0]), cv2.IMREAD_UNCHANGED)
+        if frame is None:
+            raise InputError("cannot read image (corrupt or unsupported file)", path=frames[0])
+    else:
+        return None
+    return int(frame.shape[1]), int(frame.shape[0])
+
+
+# ---------------------------------------------------------------------- FreeMoCap
+
+
+def read_freemocap(path: str | os.PathLike, *, units: str | None = None) -> Calibration:
+    """Read a FreeMoCap recording's calibration (the recording folder or its TOML file).
+
+    FreeMoCap calibrates with anipose and writes ``<recording>_camera_calibration.toml`` in the
+    anipose layout (``[cam_N]`` tables, ``[metadata]``) with translations in the unit of the
+    ChArUco square size, millimetres; so ``units`` defaults to ``"mm"`` unless the file labels its
+    own. The videos are in ``synchronized_videos/`` (:func:`freemocap_videos`).
+    """
+    path = Path(path)
+    toml_path = path if path.is_file() else find_calibration_file(path)
+    data = _load_toml(toml_path)
+    meta = data.get("metadata", {})
+    labelled = isinstance(meta, Mapping) and "units" in meta
+    calib = calibration_from_dict(data, path=toml_path, units=units or (None if labelled else "mm"))
+    if units is None:
+        check_units(calib, toml_path)
+    return Calibration(calib.cameras, {**calib.metadata, "source": "freemocap"})
+
+
+def freemocap_videos(folder: str | os.PathLike, calib: Calibration) -> dict[str, Path]:
+    """Camera name -> its video in a FreeMoCap recording's ``synchronized_videos/``.
+
+    A video whose name holds the camera's name or number (``cam_0`` -> ``Camera_000``, ``Cam0``) is
+    that camera's; otherwise the videos are taken in natural order, one per camera.
+    """
+    vids_dir = Path(folder) / FREEMOCAP_VIDEOS
+    if not vids_dir.is_dir():
+        raise MissingInputError(f"no {FREEMOCAP_VIDEOS}/ folder in the FreeMoCap recording", path=folder)
+    videos = sorted(
+        (f for f in vids_dir.iterdir() if f.suffix.lower() in VIDEO_SUFFIXES),
+        key=lambda f: natural_key(f.name),
+    )
+    if len(videos) != len(calib):
+        raise InputError(
+            f"{len(videos)} videos for {len(calib)} calibrated cameras ({', '.join(calib.names)})",
+            path=vids_dir,
+        )
+    numbers = [re.findall(r"\d+", v.stem) for v in videos]
+    by_number: dict[str, Path] = {}
+    for cam in calib:
+        digits = re.findall(r"\d+", cam.name)
+        if digits:
+            hits = [v for v, n in zip(videos, numbers, strict=True) if n and int(n[-1]) == int(digits[-1])]
+            if len(hits) == 1:
+                by_number[cam.name] = hits[0]
+    if len(set(by_number.values())) == len(calib):
+        return by_number
+    return dict(zip(calib.names, videos, strict=True))

@@ -30,15 +30,19 @@ import cv2
 import numpy as np
 
 from pipeline.camera.calibration import Calibration
-from pipeline.camera.importers import find_calibration_file, load_calibration, natural_key
+from pipeline.camera.importers import (
+    IMAGE_SUFFIXES,
+    VIDEO_SUFFIXES,
+    find_calibration_file,
+    load_calibration,
+    natural_key,
+)
 from pipeline.camera.model import Camera
 from pipeline.errors import InputError, MissingInputError
 from pipeline.progress import Progress, report
 
 log = logging.getLogger(__name__)
 
-IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
-VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm", ".m4v")
 _RESERVED = {"videos", "background", "gt", "calibration"}
 
 

@@ -1,0 +1,142 @@
+"""Put a calibration's world the right way up: floor at z = 0, +Z up (DESIGN.md section 3).
+
+Other tools' calibrations have their own world: caliscope's is often one camera's frame, anipose's the
+board's first pose, a Qualisys lab's the force plates. Given world points on the floor (the performer's
+feet) and above it (the top of the head), :func:`floor_frame` finds the floor plane and the up
+direction, and :func:`transform_calibration` re-expresses the cameras in the new world
+``x' = A x + b``; image projections do not change.
+
+Conventions: ``A`` is a rotation (3, 3), ``b`` a translation (3,), metres. The rotation is the
+smallest one taking the measured up direction to +Z, so the horizontal axes (the heading) stay
+as close to the input's as they can; ``b`` moves the floor to z = 0 and nothing else.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from pipeline.camera.calibration import Calibration
+from pipeline.camera.model import Camera
+from pipeline.errors import InputError
+
+# Feet spread over less than this (m) across the floor cannot fix a plane's tilt: the head-over-feet
+# direction is used for the up axis instead.
+MIN_FLOOR_SPREAD_M = 0.5
+# A head travelling this far (m) along a line is a walk, whose direction is level.
+MIN_WALK_M = 0.3
+# The floor height is this percentile of the feet heights: feet in the air (a step, a jump) lie above.
+FLOOR_PERCENTILE = 20.0
+
+
+@dataclass(frozen=True)
+class FloorFrame:
+    """A world re-alignment ``x' = A x + b`` and how it was found.
+
+    Parameters
+    ----------
+    A : (3, 3) rotation taking the measured up direction to +Z.
+    b : (3,) translation putting the floor at z = 0, metres.
+    tilt_deg : angle between the input's +Z and the measured up direction, degrees.
+    floor_offset_m : height of the floor in the input world, along the measured up direction, m.
+    method : ``"floor plane"`` (fitted to spread-out feet), ``"head over feet, square to the walk"``
+        or ``"head over feet"``.
+    n_points : number of foot points used.
+    """
+
+    A: np.ndarray
+    b: np.ndarray
+    tilt_deg: float
+    floor_offset_m: float
+    method: str
+    n_points: int
+
+
+def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The smallest rotation (3, 3) taking unit vector ``a`` to unit vector ``b`` (Rodrigues' formula)."""
+    a = a / np.linalg.norm(a)
+    b = b / np.linalg.norm(b)
+    axis = np.cross(a, b)
+    s, c = np.linalg.norm(axis), float(np.dot(a, b))
+    if s < 1e-12:
+        if c > 0:
+            return np.eye(3)
+        # opposite: a half turn about any axis perpendicular to a
+        perp = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
+        perp /= np.linalg.norm(perp)
+        return 2.0 * np.outer(perp, perp) - np.eye(3)
+    k = axis / s
+    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + s * K + (1.0 - c) * (K @ K)
+
+
+def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.degrees(np.arccos(np.clip(abs(np.dot(a, b)), 0.0, 1.0))))
+
+
+def floor_frame(feet: np.ndarray, heads: np.ndarray) -> FloorFrame:
+    """The re-alignment that puts ``feet`` on z = 0 with ``heads`` above them.
+
+    Parameters
+    ----------
+    feet : (N, 3) world points on the floor (lowest points of the performer), NaN rows ignored.
+    heads : (N, 3) world points above them (tops of the head), NaN rows ignored.
+
+    The up direction is the mean head minus the mean foot; where the feet spread over the floor
+    (at least :data:`MIN_FLOOR_SPREAD_M`), the normal of the plane fitted to them (SVD) replaces
+    it, oriented the same way; where they follow a line (a walk), the up direction is made square to
+    that line. Raises InputError with fewer than 3 usable points.
+    """
+    feet = np.asarray(feet, dtype=np.float64).reshape(-1, 3)
+    heads = np.asarray(heads, dtype=np.float64).reshape(-1, 3)
+    ok = np.isfinite(feet).all(axis=1) & np.isfinite(heads).all(axis=1)
+    feet, heads = feet[ok], heads[ok]
+    if len(feet) < 3:
+        raise InputError(
+            f"only {len(feet)} frames where the performer's feet and head were found in two or more views; "
+            "need at least 3 (check the silhouettes, or give more frames)",
+            field="frames",
+        )
+    # the mean head over the mean foot: in a single frame the lowest point is the front or the back
+    # foot, but over a stride (and in every standing frame) the two means stand one above the other
+    up = heads.mean(axis=0) - feet.mean(axis=0)
+    up /= np.linalg.norm(up)
+    centred = feet - feet.mean(axis=0)
+    _, sv, vt = np.linalg.svd(centred, full_matrices=False)
+    spread = 4.0 * sv / np.sqrt(len(feet))  # +-2 standard deviations along each principal axis
+    method = "head over feet"
+    if spread[1] >= MIN_FLOOR_SPREAD_M:  # footsteps over an area: the floor plane itself
+        normal = vt[2] if np.dot(vt[2], up) > 0 else -vt[2]
+        if _angle_deg(normal, up) < 30.0:
+            up, method = normal, "floor plane"
+    else:
+        # a walk: the head travels level along a line, so the up axis is square to it. This removes
+        # the lean of the head-over-feet direction along the walk (the trailing foot is more often
+        # the lowest); a jump (the head's line near vertical) keeps the head-over-feet direction
+        _, hs, ht = np.linalg.svd(heads - heads.mean(axis=0), full_matrices=False)
+        if 4.0 * hs[0] / np.sqrt(len(heads)) >= MIN_WALK_M and _angle_deg(ht[0], up) > 60.0:
+            up = up - np.dot(up, ht[0]) * ht[0]
+            up /= np.linalg.norm(up)
+            method = "head over feet, square to the walk"
+    A = rotation_between(up, np.array([0.0, 0.0, 1.0]))
+    heights = feet @ up
+    floor = float(np.percentile(heights, FLOOR_PERCENTILE))
+    tilt = float(np.degrees(np.arccos(np.clip(up[2], -1.0, 1.0))))
+    return FloorFrame(A, np.array([0.0, 0.0, -floor]), tilt, floor, method, int(len(feet)))
+
+
+def transform_calibration(calib: Calibration, A: np.ndarray, b: np.ndarray) -> Calibration:
+    """The cameras of ``calib`` in the world ``x' = A x + b`` (same images; ``A`` a rotation).
+
+    ``x_cam = R x + t = R A^T (x' - b) + t``, so ``R' = R A^T`` and ``t' = t - R A^T b``.
+    """
+    A = np.asarray(A, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    if A.shape != (3, 3) or np.abs(A @ A.T - np.eye(3)).max() > 1e-9 or np.linalg.det(A) < 0:
+        raise InputError("A must be a rotation matrix", field="A")
+    cams = []
+    for cam in calib:
+        R = cam.R @ A.T
+        cams.append(Camera(cam.name, cam.size, cam.K, cam.dist, R, cam.t - R @ b, cam.fisheye))
+    return Calibration(tuple(cams), calib.metadata)
