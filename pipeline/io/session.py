@@ -69,28 +69,82 @@ class FrameSource:
 
 
 class _VideoReader:
-    """Sequential-friendly random access to one video's frames."""
+    """Frame-exact random access to one video's frames.
+
+    Reading forward decodes frame after frame. A jump further than :attr:`_MAX_GRAB` frames seeks
+    (``CAP_PROP_POS_FRAMES``), which FFmpeg does by timestamp: exact on constant-frame-rate files
+    with closed GOPs, off by some frames on variable-frame-rate files and open GOPs. So every seek
+    is checked against the timestamps of all frames (one decoding pass, made on the first seek):
+    the decoded frame's timestamp names the frame the seek landed on, and the reader decodes forward
+    from there; landing past the target, it seeks further back, and at the last from the start.
+    """
 
     _MAX_GRAB = 48  # decode forward instead of seeking when the target is this close
+    _TOLERANCE_MS = 0.5  # timestamps of one frame agree to this; frames are >= 1 ms apart
 
     def __init__(self, path: Path) -> None:
         self.path = path
         self.cap = _open_video(path)
         self.next_index = 0
+        self._stamps: np.ndarray | None = None
 
     def read(self, index: int) -> np.ndarray:
-        if not (self.next_index <= index <= self.next_index + self._MAX_GRAB):
-            self.cap.set(cv2.CAP_PROP_POS_FRAMES, index)
-            self.next_index = index
-        while self.next_index < index:
+        if self.next_index <= index <= self.next_index + self._MAX_GRAB:
+            self._grab_to(index)
+        else:
+            self._seek(index)
+        ok, bgr = self.cap.retrieve()
+        if not ok or bgr is None:
+            raise InputError(f"cannot decode frame {index}", path=self.path)
+        return bgr
+
+    def _grab_to(self, index: int) -> None:
+        """Decode forward until frame ``index`` is the one grabbed."""
+        while self.next_index <= index:
             if not self.cap.grab():
                 raise InputError(f"cannot decode frame {self.next_index}", path=self.path)
             self.next_index += 1
-        ok, bgr = self.cap.read()
-        if not ok or bgr is None:
-            raise InputError(f"cannot decode frame {index}", path=self.path)
-        self.next_index = index + 1
-        return bgr
+
+    def timestamps(self) -> np.ndarray:
+        """Milliseconds of every frame, in decoding order (one pass over the file, kept)."""
+        if self._stamps is None:
+            cap = _open_video(self.path)
+            stamps = []
+            try:
+                while cap.grab():
+                    stamps.append(cap.get(cv2.CAP_PROP_POS_MSEC))
+            finally:
+                cap.release()
+            self._stamps = np.asarray(stamps, dtype=np.float64)
+        return self._stamps
+
+    def _seek(self, index: int) -> None:
+        stamps = self.timestamps()
+        if index >= len(stamps):
+            raise InputError(
+                f"cannot decode frame {index}: the video has {len(stamps)} frames", path=self.path
+            )
+        target = index
+        while target > 0:
+            self.cap.set(cv2.CAP_PROP_POS_FRAMES, target)
+            landed = self._landed(stamps)
+            if landed is not None and landed <= index:
+                self.next_index = landed + 1
+                self._grab_to(index)
+                return
+            log.debug("%s: seek to frame %d landed on %s; seeking further back", self.path, target, landed)
+            target = max(0, target - 2 * self._MAX_GRAB)
+        self.cap.release()  # from the start
+        self.cap = _open_video(self.path)
+        self.next_index = 0
+        self._grab_to(index)
+
+    def _landed(self, stamps: np.ndarray) -> int | None:
+        """Grab one frame and name it by its timestamp (None: no frame, or a timestamp not in the file)."""
+        if not self.cap.grab():
+            return None
+        at = int(np.argmin(np.abs(stamps - self.cap.get(cv2.CAP_PROP_POS_MSEC))))
+        return at if abs(stamps[at] - self.cap.get(cv2.CAP_PROP_POS_MSEC)) <= self._TOLERANCE_MS else None
 
     def close(self) -> None:
         self.cap.release()
