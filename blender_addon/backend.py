@@ -5,14 +5,16 @@ when ``import pipeline`` works inside Blender, else as a subprocess of the inter
 preferences (``python_path``). This module holds no bpy state; operators pass it plain values.
 
 Background jobs (``mocap init``, ``mocap track``) are always subprocesses so that Blender's UI stays
-responsive and a job can be cancelled: :class:`PipelineJob` starts ``python -m pipeline ...``, reads
-its stderr on a thread, parses the progress bar of :class:`pipeline.progress.ProgressBar`
-(``"[####....] 12/40 ..."``) and keeps the last error line for the report.
+responsive and a job can be cancelled: :class:`PipelineJob` starts ``python -m pipeline --progress json
+...``, reads its stderr on a thread, takes the progress records of :class:`pipeline.progress.ProgressBar`
+(one JSON object a line: ``{"progress": ..., "done": 12, "total": 40, ...}``) and keeps the last
+error line for the report.
 """
 
 from __future__ import annotations
 
 import importlib.util
+import json
 import logging
 import os
 import re
@@ -23,13 +25,21 @@ from collections.abc import Sequence
 
 log = logging.getLogger(__name__)
 
-_PROGRESS = re.compile(r"\]\s+(\d+)/(\d+)\s+")
-
-
 def parse_progress(text: str) -> tuple[int, int] | None:
-    """``(done, total)`` from one line of :class:`pipeline.progress.ProgressBar` output, else None."""
-    match = _PROGRESS.search(text)
-    return (int(match.group(1)), int(match.group(2))) if match else None
+    """``(done, total)`` from one ``--progress json`` record of the pipeline, else None."""
+    text = text.strip()
+    if not text.startswith("{"):
+        return None
+    try:
+        record = json.loads(text)
+    except ValueError:
+        return None
+    if not isinstance(record, dict) or "progress" not in record:
+        return None
+    done, total = record.get("done"), record.get("total")
+    if not (isinstance(done, int) and isinstance(total, int)):
+        return None
+    return done, total
 
 
 class BackendError(RuntimeError):
@@ -94,7 +104,7 @@ class PipelineJob:
     """
 
     def __init__(self, python: str, argv: Sequence[str], log_path: str) -> None:
-        self.argv = [python, "-m", "pipeline", *argv]
+        self.argv = [python, "-m", "pipeline", "--progress", "json", *argv]
         self.log_path = log_path
         self.done = 0
         self.total = 0
@@ -182,7 +192,7 @@ class PipelineJob:
             return ""
         if self.cancelled:
             return "cancelled"
-        return self.last_line or f"{' '.join(self.argv[2:4])} failed with status {code}"
+        return self.last_line or f"{' '.join(self.argv[4:6])} failed with status {code}"
 
 
 # Jobs started from the UI, by kind ("init", "track"): one of each at a time.

@@ -18,7 +18,7 @@ import logging
 import sys
 from collections.abc import Sequence
 
-from pipeline import __version__
+from pipeline import __version__, progress
 from pipeline.errors import MocapError
 
 # command name -> (module under pipeline.commands, one-line help)
@@ -49,7 +49,11 @@ def _top_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"mocap {__version__}")
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more logging (-vv: debug)")
-    parser.add_argument("-q", "--quiet", action="store_true", help="only warnings and errors")
+    parser.add_argument("-q", "--quiet", action="store_true", help="only warnings and errors, no progress")
+    parser.add_argument(
+        "--progress", choices=progress.MODES, default="auto",
+        help="auto (a bar on a terminal, plain lines otherwise), bar, lines, json (for programs) or none",
+    )  # fmt: skip
     parser.add_argument("command", choices=list(COMMANDS), metavar="COMMAND", help="see below")
     return parser
 
@@ -75,6 +79,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     name = glob.command
     module_name, help_text = COMMANDS[name]
     _configure_logging(glob.verbose, glob.quiet)
+    progress.set_mode("none" if glob.quiet else glob.progress)
+    try:
+        return _run_command(name, help_text, module_name, argv[idx + 1 :])
+    finally:
+        progress.set_mode("auto")  # main() may be called again in this process (tests, the add-on)
+
+
+def _run_command(name: str, help_text: str, module_name: str, argv: list[str]) -> int:
     try:
         module = importlib.import_module(f"pipeline.commands.{module_name}")
     except ModuleNotFoundError as exc:
@@ -84,15 +96,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         raise
     parser = argparse.ArgumentParser(prog=f"mocap {name}", description=help_text)
     module.add_arguments(parser)
-    args = parser.parse_args(argv[idx + 1 :])
+    args = parser.parse_args(argv)
     try:
         return int(module.run(args) or 0)
     except (MocapError, ValueError, FileNotFoundError, NotADirectoryError, IsADirectoryError) as exc:
+        progress.end_line()
         print(f"mocap {name}: error: {exc}", file=sys.stderr)
         log.debug("details", exc_info=True)
         return 2
     except BrokenPipeError:  # output piped into `head` and the like
         return 0
     except KeyboardInterrupt:
+        progress.end_line()
         print(f"mocap {name}: interrupted", file=sys.stderr)
         return 130

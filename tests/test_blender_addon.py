@@ -518,19 +518,24 @@ def test_job_operators_report_the_pipeline_error_line(scene, tmp_path):
     assert "failed" in scene.mocap.subject.status
 
 
-def test_progress_lines_of_the_cli_are_understood():
+def test_progress_records_of_the_cli_are_understood():
     import io
 
-    from pipeline.progress import ProgressBar
+    from pipeline import progress
 
     stream = io.StringIO()
-    bar = ProgressBar("track", stream=stream, unit="frame")
-    for done in (0, 3, 7):
-        bar._last = -1.0  # draw every call
-        bar(done, 7, f"frame {done}")
-    parts = [p for p in stream.getvalue().replace("\n", "\r").split("\r") if p.strip()]
+    bar = progress.ProgressBar("track", stream=stream, unit="frame")
+    progress.set_mode("json")
+    try:
+        for done in (0, 3, 7):
+            bar._last = -1.0  # draw every call
+            bar(done, 7, "frame [1/7] 3/4")  # a message that looks like a bar does not confuse it
+    finally:
+        progress.set_mode("auto")
+    parts = [p for p in stream.getvalue().split("\n") if p.strip()]
     assert [backend.parse_progress(p) for p in parts] == [(0, 7), (3, 7), (7, 7)]
     assert backend.parse_progress("mocap track: error: no frames") is None
+    assert backend.parse_progress("track [####....] 3/7 frames") is None  # the bar is for people
 
 
 def test_invoke_in_background_runs_like_execute(scene, tmp_path):
