@@ -25,6 +25,8 @@ names of ``mocap track --likelihood``):
 - ``gradual``     :class:`GradualSampling`: silhouette XOR (optionally + colour) on the gradual
   sample sets (Alg. 12);
 - ``compressive`` :class:`CompressiveLikelihood`: eq. 7.3.4 with the multilevel schedule 7.3.6;
+- ``keypoints``   :class:`KeypointReprojection`: robust (Geman-McClure), visibility-weighted
+  reprojection error of the model's landmark points against the observed 2D landmarks (#15);
 - :class:`WeightedSum`: ``sum_i w_i E_i``, sharing one scene;
 - :class:`ReweightedBest`: a cheap energy for all poses, a costly one for the ``k`` best.
 """
@@ -43,6 +45,7 @@ from pipeline.observe import compressive as cs
 from pipeline.observe.colour import ciede2000_mean_fast, delta_e
 from pipeline.observe.distance import RelaxationSchedule, relax
 from pipeline.observe.gradual import GradualConfig, GradualSampler, blur
+from pipeline.observe.landmark_model import MODEL_INDICES, default_offsets, model_points
 from pipeline.observe.mi import MIConfig, mi_energy
 from pipeline.observe.observations import FrameObservations
 from pipeline.render.fused import (
@@ -52,7 +55,7 @@ from pipeline.render.fused import (
     silhouette_target,
 )
 from pipeline.render.raster import render_colour
-from pipeline.render.scene import SENTINEL_L, Scene
+from pipeline.render.scene import SENTINEL_L, Projector, Scene
 
 log = logging.getLogger(__name__)
 
@@ -79,6 +82,7 @@ class Likelihood:
     """
 
     name = "likelihood"
+    uses_screen = True  # False: the energy needs only the poses (no projected mesh)
 
     def __init__(self, obs: FrameObservations, scene: Scene) -> None:
         if scene.n_views != obs.n_views:
@@ -95,7 +99,12 @@ class Likelihood:
         self.layer = int(layer)
 
     def __call__(self, poses: np.ndarray) -> np.ndarray:
-        return self.energy_from_screen(self.scene.screen(_poses(poses)))
+        p = _poses(poses)
+        return self.energy_of(p, self.scene.screen(p) if self.uses_screen else None)
+
+    def energy_of(self, poses: np.ndarray, screen: np.ndarray | None) -> np.ndarray:
+        """Energies of ``poses`` (N, D) whose projected mesh is ``screen`` (None if not needed)."""
+        return self.energy_from_screen(screen)
 
     def energy_from_screen(self, screen: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
         raise NotImplementedError
@@ -400,6 +409,92 @@ class CompressiveLikelihood(_Synthesising):
         return out.mean(axis=1)
 
 
+class KeypointReprojection(Likelihood):
+    """Robust reprojection error of the model's landmark points against observed 2D landmarks.
+
+    Per view ``v`` with visible landmarks ``l`` (visibility ``w_vl``, observed pixel ``u_vl`` at
+    the camera's full resolution) and model point ``X_l(theta)`` (:func:`model_points`)::
+
+        r_vl = || pi_v(X_l(theta)) - u_vl || / (sigma d_v)          d_v: the image diagonal
+        E_v  = sum_l w_vl rho(r_vl) / sum_l w_vl,   rho(r) = r^2 / (1 + r^2)   (Geman-McClure)
+
+    and ``E`` the mean over the views that see any landmark (0 if none does). ``rho`` is bounded by
+    1, so a landmark on the wrong person or limb costs at most as much as one missed entirely: with
+    ``sigma = 0.02`` (38 px at 1080x1920) a model 10 px off costs 0.07 per landmark, 100 px 0.87.
+    Batched over poses (forward kinematics) and views (one projection call); no rendering.
+    ``set_layer`` narrows ``sigma`` from ``sigma_wide`` to ``sigma`` over the first layers, like the
+    silhouette relaxation (6.1).
+
+    Parameters
+    ----------
+    obs, scene : as every likelihood (the scene only for its views; nothing is rendered).
+    xy : (Vw, 33, 2) observed pixels (full resolution), NaN where unseen.
+    visibility : (Vw, 33) in [0, 1].
+    cameras : the Vw full-resolution cameras the pixels belong to.
+    skeleton : the body's skeleton; offsets : (L, 3) the model points in their joints' frames
+        (:func:`pipeline.observe.landmark_model.fit_offsets`; default :func:`default_offsets`).
+    """
+
+    name = "keypoints"
+    uses_screen = False
+
+    def __init__(self, obs: FrameObservations, scene: Scene, *, xy: np.ndarray, visibility: np.ndarray,
+                 cameras: Sequence, skeleton, offsets: np.ndarray | None = None, sigma: float = 0.02,
+                 sigma_wide: float = 0.06, wide_layers: int = 3, min_visibility: float = 0.3) -> None:
+        super().__init__(obs, scene)
+        xy = np.asarray(xy, dtype=np.float64)
+        vis = np.asarray(visibility, dtype=np.float64)
+        if xy.shape != (obs.n_views, 33, 2) or vis.shape != (obs.n_views, 33):
+            raise InputError(f"keypoints of shape {xy.shape} / {vis.shape} for {obs.n_views} views",
+                             field="keypoints")
+        if len(cameras) != obs.n_views:
+            raise InputError(f"{len(cameras)} cameras for {obs.n_views} views", field="cameras")
+        self.skeleton = skeleton
+        self.offsets = default_offsets(skeleton) if offsets is None else np.asarray(offsets, dtype=np.float64)
+        self.projector = Projector(cameras)
+        self.observed = xy[:, MODEL_INDICES]  # (Vw, L, 2)
+        w = np.where(np.isfinite(self.observed).all(-1), vis[:, MODEL_INDICES], 0.0)
+        self.weights = np.where(w >= min_visibility, w, 0.0)  # (Vw, L)
+        self.scale = np.array([float(np.hypot(*c.size)) for c in cameras])  # (Vw,) diagonals
+        self.sigma, self.sigma_wide, self.wide_layers = float(sigma), float(sigma_wide), int(wide_layers)
+        self.set_layer(0)
+
+    def set_layer(self, layer: int) -> None:
+        super().set_layer(layer)
+        a = min(1.0, self.layer / max(self.wide_layers, 1))
+        self.sigma_now = self.sigma_wide * (1.0 - a) + self.sigma * a
+
+    @property
+    def n_seen(self) -> int:
+        """Landmark observations with weight (over all views)."""
+        return int((self.weights > 0).sum())
+
+    def pixel_errors(self, poses: np.ndarray) -> np.ndarray:
+        """(N, Vw, L) distances in full-resolution pixels, NaN where a landmark is not used."""
+        pts = model_points(_poses(poses), self.skeleton, self.offsets)  # (N, L, 3)
+        px = self.projector(pts)  # (N, Vw, L, 3)
+        err = np.linalg.norm(px[..., :2] - np.nan_to_num(self.observed)[None], axis=-1)
+        err[:, self.weights <= 0] = np.nan
+        err[~np.isfinite(err) | (px[..., 2] <= 0)] = np.nan
+        return err
+
+    def energy_of(self, poses: np.ndarray, screen: np.ndarray | None) -> np.ndarray:
+        err = self.pixel_errors(poses)  # (N, Vw, L)
+        r2 = (err / (self.sigma_now * self.scale[None, :, None])) ** 2
+        rho = np.where(np.isnan(r2), 1.0, r2 / (1.0 + r2))  # behind the camera: the bound
+        w = self.weights[None]
+        total = w.sum(-1)  # (1, Vw)
+        per_view = (w * rho).sum(-1) / np.maximum(total, 1e-12)
+        used = total > 0
+        if not used.any():
+            return np.zeros(len(err))
+        return per_view[:, used[0]].mean(axis=1)
+
+    def energy_from_screen(self, screen: np.ndarray) -> np.ndarray:
+        raise InputError("the keypoint energy needs the poses, not only the projected mesh",
+                         field="keypoints")
+
+
 class WeightedSum(Likelihood):
     """``sum_i w_i E_i`` over likelihoods of one frame sharing one scene (projected once)."""
 
@@ -414,11 +509,15 @@ class WeightedSum(Likelihood):
                 raise InputError("all terms must share one Scene", field="terms")
         super().__init__(first.obs, first.scene)
         self.terms = [(float(w), t) for w, t in terms]
+        self.uses_screen = any(t.uses_screen for _, t in self.terms)
 
     def set_layer(self, layer: int) -> None:
         super().set_layer(layer)
         for _, t in self.terms:
             t.set_layer(layer)
+
+    def energy_of(self, poses: np.ndarray, screen: np.ndarray | None) -> np.ndarray:
+        return sum(w * t.energy_of(poses, screen) for w, t in self.terms)
 
     def energy_from_screen(self, screen: np.ndarray) -> np.ndarray:
         return sum(w * t.energy_from_screen(screen) for w, t in self.terms)
@@ -467,11 +566,13 @@ class LikelihoodEntry:
         near the optimum (the relaxed silhouette energy is ~0.1-1, the Lab L2 mean ~100-400, the
         CIEDE2000 mean ~5-20, MI energies ~-1..0).
     colour : it needs the observed Lab images and the model colours.
+    keypoints : it needs the session's 2D landmarks (``SESSION/keypoints/``, ``mocap segment``).
     """
 
     cls: type[Likelihood]
     weight: float = 1.0
     colour: bool = False
+    keypoints: bool = False
 
 
 # The one table of likelihood names: ``mocap track --likelihood``, the add-on and the tracker read it.
@@ -483,6 +584,10 @@ LIKELIHOODS: dict[str, LikelihoodEntry] = {
     "mi": LikelihoodEntry(MutualInformationLikelihood, colour=True),
     "gradual": LikelihoodEntry(GradualSampling),
     "compressive": LikelihoodEntry(CompressiveLikelihood, colour=True),
+    # bounded per landmark (Geman-McClure). Measured on a 200x150 synthetic walk, 1 px landmark noise,
+    # 200 poses around the truth (0.1 rad, 3 cm): keypoints 0.06 at the truth, median 0.27 around it;
+    # relaxed silhouette 0.91 and 2.30. Weight 2 makes the two rise alike away from the optimum.
+    "keypoints": LikelihoodEntry(KeypointReprojection, 2.0, keypoints=True),
 }
 
 

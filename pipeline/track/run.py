@@ -14,6 +14,8 @@ from pipeline.core.errors import InputError
 from pipeline.core.progress import Progress
 from pipeline.io.motion import parse_frame_range
 from pipeline.io.session import Session
+from pipeline.observe.keypoints import load_session_keypoints
+from pipeline.observe.landmark_model import load_offsets
 from pipeline.observe.observations import ObservationConfig, Observer
 from pipeline.track.outputs import write_outputs
 from pipeline.track.tracker import TrackConfig, Tracker
@@ -67,9 +69,19 @@ def track_session(
 
         model_colours = model_colours_lab(subject)
         log.info("model colours from %s", Path(subject) / "texture.png")
-    tracker = Tracker(observer, body, config, fps=session.fps, model_colours=model_colours)
+    keypoints = load_session_keypoints(session.root, session.cameras, session.n_frames)
+    tracker = Tracker(observer, body, config, fps=session.fps, model_colours=model_colours,
+                      keypoints=keypoints, offsets=load_offsets(subject, body.skeleton))
     record = tracker.run(range(start, stop), checkpoint=checkpoint, resume=resume, progress=progress)
     extra: dict = {"session": str(session_path), "subject": str(subject)}
+    if keypoints is not None:
+        arr = record.arrays(body.skeleton.n_dofs)
+        err = np.concatenate([tracker.keypoint_errors(p[None], int(f))[0].ravel()
+                              for f, p in zip(arr["frames"], arr["poses"], strict=True)])
+        extra["keypoints"] = {
+            "median_px": float(np.nanmedian(err)) if np.isfinite(err).any() else None,
+            "reinitialised_frames": [int(f) for f in tracker.reinitialised],
+        }
     error_mm = None
     if session.gt_path is not None:
         from pipeline.body.kinematics import joint_positions

@@ -21,6 +21,13 @@ Per frame ``t``:
    the best particle; hinges and translations are averaged directly. The weighted spread of the
    particles is kept per DOF as the frame's uncertainty.
 
+With 2D landmarks (``SESSION/keypoints/``, ``mocap segment``) the tracker can add the keypoint term
+(``--likelihood silhouette+keypoints``) and re-initialises a lost frame (issue #15): when the tracked
+pose's median landmark distance exceeds ``reinit_share`` of the image diagonal, or its energy exceeds
+``reinit_energy`` times the median of the frames so far, the frame is searched again from the pose
+seeded by the triangulated landmarks (:mod:`pipeline.track.keypoint_seed`) and the better result kept.
+The root translation never leaves the box that at least two cameras see at pelvis height.
+
 Every frame is followed by a checkpoint (``OUT/checkpoint.npz``, written atomically); ``resume``
 continues from it and gives the same result as an uninterrupted run, because each frame's random
 numbers come from its own generator ``default_rng([seed, frame])``.
@@ -33,7 +40,7 @@ import json
 import logging
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -44,7 +51,15 @@ from pipeline.body.loader import Body
 from pipeline.core.atomic import atomic_save
 from pipeline.core.errors import InputError
 from pipeline.core.progress import Progress, report
-from pipeline.observe.likelihood import LIKELIHOODS, Likelihood, WeightedSum, make_likelihood
+from pipeline.observe.keypoints import SessionKeypoints
+from pipeline.observe.landmark_model import default_offsets
+from pipeline.observe.likelihood import (
+    LIKELIHOODS,
+    KeypointReprojection,
+    Likelihood,
+    WeightedSum,
+    make_likelihood,
+)
 from pipeline.observe.observations import Observer
 from pipeline.optimise import (
     METHODS,
@@ -56,6 +71,7 @@ from pipeline.optimise import (
     TrackingState,
 )
 from pipeline.render.scene import Scene
+from pipeline.track.keypoint_seed import frame_landmarks, root_bounds, seed_pose
 
 log = logging.getLogger(__name__)
 
@@ -119,6 +135,10 @@ class TrackConfig:
     perturbation : ``"additive"`` (Gaussian noise on the angles) or ``"tangent"`` (3-DOF joints turned
         in the tangent space of their rotation, A.4.4).
     seed : random seed; frame ``t`` uses ``default_rng([seed, t])``.
+    reinit : re-initialise lost frames from the landmark seed (needs ``SESSION/keypoints/``).
+    reinit_share : a frame is lost when its median landmark distance exceeds this share of the
+        image diagonal (0.05: 110 px at 1080x1920) ...
+    reinit_energy : ... or its energy this many times the median energy of the frames before.
     """
 
     particles: int = 200
@@ -133,6 +153,9 @@ class TrackConfig:
     long_side: int = 320
     perturbation: str = "additive"
     seed: int = 0
+    reinit: bool = True
+    reinit_share: float = 0.05
+    reinit_energy: float = 3.0
 
     def __post_init__(self) -> None:
         if not 2 <= self.particles <= 100_000:
@@ -161,12 +184,18 @@ class TrackConfig:
             )
         if not self.noise_scale > 0:
             raise InputError(f"must be positive, got {self.noise_scale}", field="noise_scale")
+        if not (self.reinit_share > 0 and self.reinit_energy > 1):
+            raise InputError("reinit_share must be > 0 and reinit_energy > 1", field="reinit")
 
     @property
     def cmaes_popsize(self) -> int:
         """The CMA-ES population used: ``popsize``, smaller where the budget would give under four
         generations."""
         return max(2, min(self.popsize, self.particles * self.layers // 4))
+
+    @property
+    def needs_keypoints(self) -> bool:
+        return any(LIKELIHOODS[n].keypoints for n in self.likelihoods)
 
     @property
     def needs_colour(self) -> bool:
@@ -268,6 +297,9 @@ class Tracker:
     fps : the session's frame rate (scales the random walk); 30 if unknown.
     model_colours : (V, 3) CIELab colours of the mesh vertices (colour likelihoods); when ``None`` and
         colour is needed they are blended from the first tracked frame at the initial pose.
+    keypoints : the session's 2D landmarks (the keypoint term, re-initialisation), or None.
+    offsets : (L, 3) the subject's landmark offsets (``SUBJECT/keypoint_offsets.npz``), default
+        :func:`~pipeline.observe.landmark_model.default_offsets`.
     """
 
     def __init__(
@@ -278,14 +310,25 @@ class Tracker:
         *,
         fps: float | None = None,
         model_colours: np.ndarray | None = None,
+        keypoints: SessionKeypoints | None = None,
+        offsets: np.ndarray | None = None,
     ) -> None:
+        if config.needs_keypoints and keypoints is None:
+            raise InputError(
+                "--likelihood keypoints needs SESSION/keypoints/<cam>.npz: run `mocap segment SESSION` first",
+                path=observer.session.root,
+            )
         self.observer = observer
+        self.keypoints = keypoints
+        self.offsets = default_offsets(body.skeleton) if offsets is None else np.asarray(offsets)
+        self.reinitialised: list[int] = []
         self.body = body
         self.config = config
         self.fps = float(fps or 30.0)
         sk = body.skeleton
         limits = load_joint_limits(sk)
-        self.bounds = Bounds(limits.lower, limits.upper)
+        # the root stays where two cameras see it (a body whose evidence is lost drifted 9 m before)
+        self.bounds = root_bounds(Bounds(limits.lower, limits.upper), sk, observer.session.cameras)
         sig = (
             np.array([SIGMA_30FPS[_dof_group(d.name)] for d in sk.dofs])
             * config.noise_scale
@@ -311,9 +354,56 @@ class Tracker:
         scene = Scene(self.body.pose_vertices, self.observer.cameras, self.faces, colours=self.model_colours)
         terms = []
         for name in self.config.likelihoods:
-            lik = make_likelihood(name, obs, scene, layers=self.config.layers)
+            extra = self._keypoint_arguments(frame) if LIKELIHOODS[name].keypoints else {}
+            lik = make_likelihood(name, obs, scene, layers=self.config.layers, **extra)
             terms.append((LIKELIHOODS[name].weight, lik))
         return terms[0][1] if len(terms) == 1 and terms[0][0] == 1.0 else WeightedSum(terms)
+
+    def _keypoint_arguments(self, frame: int) -> dict:
+        xy, vis = self.keypoints.frame(frame)
+        return {"xy": xy, "visibility": vis, "cameras": self.observer.session.cameras,
+                "skeleton": self.body.skeleton, "offsets": self.offsets}
+
+    def keypoint_errors(self, poses: np.ndarray, frame: int) -> np.ndarray:
+        """(N, Vw, L) full-resolution pixel distances of the model's landmark points (NaN: unused)."""
+        obs = self.observer.observe(frame, colour=False)
+        scene = Scene(self.body.pose_vertices, self.observer.cameras, self.faces)
+        return KeypointReprojection(obs, scene, **self._keypoint_arguments(frame)).pixel_errors(poses)
+
+    def _lost(self, pose: np.ndarray, frame: int, energy: float, history: list[float]) -> bool:
+        err = self.keypoint_errors(pose[None], frame)[0]
+        diag = np.array([float(np.hypot(*c.size)) for c in self.observer.session.cameras])
+        share = err / diag[:, None]
+        if np.isfinite(share).sum() >= 6 and float(np.nanmedian(share)) > self.config.reinit_share:
+            return True
+        return len(history) >= 3 and energy > self.config.reinit_energy * float(np.median(history))
+
+    def _reinitialise(self, seq: SequentialOptimiser, frame: int, est: np.ndarray, energy: float,
+                      lik: Likelihood) -> tuple[np.ndarray, float, object] | None:
+        """Search ``frame`` again from the landmark seed; the result if it is better, else None."""
+        points = frame_landmarks(self.keypoints, self.observer.session.cameras, frame)
+        seeded = seed_pose(self.body.skeleton, points, self.offsets, self.bounds, start=est)
+        if seeded is None:
+            return None
+        kept_state, kept_x0 = seq.state, seq.x0
+        seq.state, seq.x0 = None, seeded[0]
+        rng = np.random.default_rng([self.config.seed, frame, 1])
+        res = seq.step(LayeredEnergy(lik, self.config.layers), rng=rng)
+        seq.x0 = kept_x0
+        new = self._estimate(res)
+        lik.set_layer(self.config.layers - 1)
+        e = float(lik(new[None])[0])
+        if e >= energy:
+            seq.state = kept_state
+            return None
+        seq.state = replace(seq.state, frame=(kept_state.frame if kept_state is not None else 0) + 1)
+        return new, e, res
+
+    def _estimate(self, res) -> np.ndarray:
+        if self.config.estimate == "mean":
+            est = pose_mean(res.particles, self.body.skeleton, res.weights)
+            return self.bounds.apply(est[None])[0]
+        return res.x.copy()
 
     def _blend_colours(self, obs) -> np.ndarray:
         from pipeline.texture.vertex_colours import vertex_colours
@@ -358,19 +448,28 @@ class Tracker:
             shift = None
             if self.config.temporal == "constant_velocity" and len(record.poses) >= 2:
                 shift = record.poses[-1] - record.poses[-2]
+            kept_state = seq.state
             res = seq.step(energy, rng=np.random.default_rng([self.config.seed, f]), shift=shift)
-            if self.config.estimate == "mean":
-                est = pose_mean(res.particles, sk, res.weights)
-                est = self.bounds.apply(est[None])[0]
-            else:
-                est = res.x.copy()
+            est = self._estimate(res)
+            # the best energy of the final layer's settings (layers relax differently, 6.1)
+            lik.set_layer(self.config.layers - 1)
+            e_final = float(lik(est[None])[0])
+            if (self.keypoints is not None and self.config.reinit
+                    and self._lost(est, f, e_final, record.energy)):
+                after = seq.state
+                seq.state = kept_state  # restart the frame, not the next one, from the seed
+                again = self._reinitialise(seq, f, est, e_final, lik)
+                if again is None:
+                    seq.state = after
+                else:
+                    est, e_final, res = again
+                    self.reinitialised.append(f)
+                    log.info("frame %d: track lost; re-initialised from the landmarks (E=%.3g)", f, e_final)
             record.frames.append(f)
             record.poses.append(est)
             record.best.append(res.x.copy())
             record.spread.append(weighted_spread(res.particles, res.weights))
-            # the best energy of the final layer's settings (layers relax differently, 6.1)
-            lik.set_layer(self.config.layers - 1)
-            record.energy.append(float(lik(est[None])[0]))
+            record.energy.append(e_final)
             record.evals.append(int(res.n_evals))
             record.seconds.append(time.perf_counter() - t0)
             if checkpoint is not None:
