@@ -35,6 +35,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "evaluate": ("evaluate", "mean per-joint position error against ground truth"),
     "bench": ("bench", "benchmarks: io, body, optimisers, render, likelihood, sessions, track"),
     "demo": ("demo", "run the whole pipeline on the shipped demo clip"),
+    "segment": ("segment", "person masks and 2D body landmarks per camera (MediaPipe, extra [segment])"),
     "calibration": ("calibration", "other tools' calibrations in (convert); floor and up axis (align)"),
 }
 

@@ -64,8 +64,9 @@ class CameraKeypoints:
         if xy.shape != (f.size, N_LANDMARKS, 2):
             raise InputError(f"xy has shape {xy.shape}, expected ({f.size}, {N_LANDMARKS}, 2)", field="xy")
         if vis.shape != (f.size, N_LANDMARKS):
-            raise InputError(f"visibility has shape {vis.shape}, expected ({f.size}, {N_LANDMARKS})",
-                             field="visibility")
+            raise InputError(
+                f"visibility has shape {vis.shape}, expected ({f.size}, {N_LANDMARKS})", field="visibility"
+            )
         if f.size and (np.any(np.diff(f) <= 0) or f[0] < 0):
             raise InputError("frames must be increasing and non-negative", field="frames")
         vis = np.where(np.isfinite(xy).all(-1), np.nan_to_num(np.clip(vis, 0, 1)), 0).astype(np.float32)
@@ -100,8 +101,13 @@ def read_camera_keypoints(path: str | os.PathLike) -> CameraKeypoints:
     if data["size"].shape != (2,):
         raise InputError(f"expected (2,), got shape {data['size'].shape}", path=path, field="size")
     try:
-        return CameraKeypoints(str(data["camera"]), tuple(int(v) for v in data["size"]), data["frames"],
-                               data["xy"], data["visibility"])
+        return CameraKeypoints(
+            str(data["camera"]),
+            tuple(int(v) for v in data["size"]),
+            data["frames"],
+            data["xy"],
+            data["visibility"],
+        )
     except InputError as exc:
         raise InputError(exc.message, path=path, field=exc.field) from None
 
@@ -160,15 +166,18 @@ def load_session_keypoints(
         )
     missing = [n for n in names if n not in files]
     if missing:
-        raise InputError(f"no keypoints file for camera(s) {missing} (have {sorted(files)}); "
-                         "run mocap segment again", path=folder / f"{missing[0]}.npz")
+        raise InputError(
+            f"no keypoints file for camera(s) {missing} (have {sorted(files)}); run mocap segment again",
+            path=folder / f"{missing[0]}.npz",
+        )
     xy = np.full((len(names), n_frames, N_LANDMARKS, 2), np.nan)
     vis = np.zeros((len(names), n_frames, N_LANDMARKS))
     for c, cam in enumerate(cameras):
         kp = read_camera_keypoints(files[cam.name])
         if kp.camera != cam.name:
-            raise InputError(f"file is for camera {kp.camera!r}, not {cam.name!r}", path=files[cam.name],
-                             field="camera")
+            raise InputError(
+                f"file is for camera {kp.camera!r}, not {cam.name!r}", path=files[cam.name], field="camera"
+            )
         if tuple(kp.size) != tuple(cam.size):
             raise InputError(
                 f"landmarks are for {kp.size[0]}x{kp.size[1]} images but camera {cam.name} is "
@@ -176,8 +185,11 @@ def load_session_keypoints(
                 path=files[cam.name], field="size",
             )  # fmt: skip
         if kp.frames.size and kp.frames[-1] >= n_frames:
-            raise InputError(f"frame {int(kp.frames[-1])} is beyond the session's {n_frames} frames",
-                             path=files[cam.name], field="frames")
+            raise InputError(
+                f"frame {int(kp.frames[-1])} is beyond the session's {n_frames} frames",
+                path=files[cam.name],
+                field="frames",
+            )
         xy[c, kp.frames] = kp.xy
         vis[c, kp.frames] = kp.visibility
     return SessionKeypoints(xy, vis, tuple(names))

@@ -71,7 +71,11 @@ def reproject(cameras: Sequence, points: np.ndarray) -> np.ndarray:
 
 
 def triangulate_ransac(
-    cameras: Sequence, xy: np.ndarray, visibility: np.ndarray, *, threshold: float = 0.03,
+    cameras: Sequence,
+    xy: np.ndarray,
+    visibility: np.ndarray,
+    *,
+    threshold: float = 0.03,
     min_visibility: float = 0.3,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """RANSAC over views (module docstring).
@@ -117,7 +121,11 @@ def triangulate_ransac(
 
 
 def inconsistent_views(
-    inliers: np.ndarray, visibility: np.ndarray, *, min_visibility: float = 0.3, max_outliers: float = 0.5,
+    inliers: np.ndarray,
+    visibility: np.ndarray,
+    *,
+    min_visibility: float = 0.3,
+    max_outliers: float = 0.5,
     min_landmarks: int = 6,
 ) -> np.ndarray:
     """(C,) bool: views whose visible landmarks are mostly (> ``max_outliers``) RANSAC outliers.
@@ -208,8 +216,9 @@ def load_offsets(folder: str | os.PathLike | None, skeleton: BodySkeleton) -> np
     except (OSError, ValueError, KeyError) as exc:
         raise InputError(f"unreadable keypoint offsets ({exc})", path=path) from None
     if names != [n for n, _, _ in MODEL_LANDMARKS] or off.shape != (len(MODEL_LANDMARKS), 3):
-        raise InputError("offsets are for another landmark set; rerun mocap init", path=path,
-                         field="landmarks")
+        raise InputError(
+            "offsets are for another landmark set; rerun mocap init", path=path, field="landmarks"
+        )
     if not np.all(np.isfinite(off)):
         raise InputError("offsets must be finite", path=path, field="offsets")
     return off

@@ -36,8 +36,13 @@ def frame_landmarks(keypoints: SessionKeypoints, cameras: Sequence, frame: int) 
 
 
 def seed_pose(
-    skeleton: BodySkeleton, landmarks: np.ndarray, offsets: np.ndarray, bounds: Bounds,
-    start: np.ndarray | None = None, *, prior: float = 0.05,
+    skeleton: BodySkeleton,
+    landmarks: np.ndarray,
+    offsets: np.ndarray,
+    bounds: Bounds,
+    start: np.ndarray | None = None,
+    *,
+    prior: float = 0.05,
 ) -> tuple[np.ndarray, float] | None:
     """A pose whose landmark points lie on ``landmarks`` (33, 3); None without both hips.
 

@@ -1,0 +1,257 @@
+"""Person masks and 2D landmarks from the camera images (``mocap segment``, issue #15 item 2).
+
+Writes, for every camera ``<cam>`` and frame ``f`` of the range:
+
+- ``SESSION/masks/<cam>/<f:06d>.png``: 8-bit, 255 = person (> 127 counts as person), the
+  detector's segmentation thresholded at 0.5; an empty mask where the detector finds nobody;
+  no file where the view was dropped (below);
+- ``SESSION/keypoints/<cam>.npz``: the 33 landmarks (:mod:`pipeline.observe.keypoints`), pixels
+  at the camera's full resolution; NaN where nobody was found or the view was dropped.
+
+Frames are processed in order, all cameras of a frame together, one detector per camera (MediaPipe
+tracks the person from frame to frame in its video mode). After each frame the landmarks of the
+views are triangulated by RANSAC (:func:`~pipeline.observe.landmark_model.triangulate_ransac`);
+a view whose landmarks are mostly outliers followed someone else (the Pose2Sim demo's cam01 has a
+second person) and is dropped for that frame. Each file is written atomically (temporary file,
+then rename): a crash or a video that fails mid-way leaves whole files only, and the keypoint files
+hold exactly the frames done, so a second run resumes (frames already in the keypoint files are
+skipped).
+
+The detector is MediaPipe BlazePose (``mediapipe==0.10.14``, the ``[segment]`` extra: its wheel
+bundles the landmark model with a segmentation head, so it runs offline), imported lazily; any
+object with :meth:`Detector.detect` can stand in (tests, other models).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Protocol
+
+import cv2
+import numpy as np
+
+from pipeline.core.atomic import atomic_save
+from pipeline.core.errors import InputError, MocapError
+from pipeline.core.progress import Progress, report
+from pipeline.io.session import Session
+from pipeline.observe.keypoints import (
+    N_LANDMARKS,
+    CameraKeypoints,
+    keypoints_folder,
+    read_camera_keypoints,
+    write_camera_keypoints,
+)
+from pipeline.observe.landmark_model import inconsistent_views, triangulate_ransac
+
+log = logging.getLogger(__name__)
+
+MASKS = "masks"
+EXTRA = "segment"  # the pyproject extra that installs the detector
+
+
+class MissingExtraError(MocapError):
+    """An optional dependency is not installed; the message names the extra to install."""
+
+
+@dataclass(frozen=True)
+class Detection:
+    """One person found in one image: ``xy`` (33, 2) pixels, ``visibility`` (33,), ``mask`` (H, W)
+    float32 person probability."""
+
+    xy: np.ndarray
+    visibility: np.ndarray
+    mask: np.ndarray
+
+
+class Detector(Protocol):
+    def detect(self, rgb: np.ndarray) -> Detection | None:
+        """The person in ``rgb`` ((H, W, 3) uint8, consecutive frames of one camera), or None."""
+        ...
+
+    def close(self) -> None: ...
+
+
+class MediaPipeDetector:
+    """MediaPipe BlazePose (``model_complexity`` 1, segmentation on) in video mode, one per camera."""
+
+    def __init__(self, model_complexity: int = 1, min_confidence: float = 0.5) -> None:
+        pose_module = import_mediapipe_pose()
+        self._pose = pose_module.Pose(
+            static_image_mode=False, model_complexity=model_complexity, enable_segmentation=True,
+            min_detection_confidence=min_confidence, min_tracking_confidence=min_confidence,
+        )  # fmt: skip
+
+    def detect(self, rgb: np.ndarray) -> Detection | None:
+        h, w = rgb.shape[:2]
+        res = self._pose.process(np.ascontiguousarray(rgb))
+        if res.pose_landmarks is None:
+            return None
+        lm = res.pose_landmarks.landmark
+        # normalised [0, 1] image coordinates (0 = the left edge) -> pixels with centres at integers
+        xy = np.array([[p.x * w - 0.5, p.y * h - 0.5] for p in lm], dtype=np.float32)
+        vis = np.array([p.visibility for p in lm], dtype=np.float32)
+        mask = res.segmentation_mask
+        if mask is None:
+            mask = np.zeros((h, w), np.float32)
+        return Detection(xy, vis, np.asarray(mask, dtype=np.float32))
+
+    def close(self) -> None:
+        self._pose.close()
+
+
+def import_mediapipe_pose():
+    """``mediapipe.solutions.pose``, or :class:`MissingExtraError` saying what to install."""
+    try:
+        from mediapipe.python.solutions import pose
+    except ImportError:
+        raise MissingExtraError(
+            f"person segmentation needs MediaPipe: pip install 'mocap-pipeline[{EXTRA}]' "
+            "&& pip install mediapipe==0.10.14 --no-deps"
+        ) from None
+    return pose
+
+
+def mask_path(root: Path, cam: str, frame: int) -> Path:
+    return root / MASKS / cam / f"{frame:06d}.png"
+
+
+def _write_mask(path: Path, mask: np.ndarray) -> None:
+    ok, buf = cv2.imencode(".png", mask)
+    if not ok:  # pragma: no cover - encoding a uint8 image does not fail
+        raise InputError("cannot encode mask", path=path)
+    atomic_save(path, lambda fh: fh.write(buf.tobytes()))
+
+
+@dataclass
+class _CameraRows:
+    frames: list[int]
+    xy: list[np.ndarray]
+    vis: list[np.ndarray]
+
+    def add(self, frame: int, xy: np.ndarray, vis: np.ndarray) -> None:
+        self.frames.append(frame)
+        self.xy.append(xy)
+        self.vis.append(vis)
+
+    def keypoints(self, cam) -> CameraKeypoints:
+        order = np.argsort(self.frames)
+        n = len(order)
+        xy = np.stack(self.xy)[order] if n else np.zeros((0, N_LANDMARKS, 2), np.float32)
+        vis = np.stack(self.vis)[order] if n else np.zeros((0, N_LANDMARKS), np.float32)
+        return CameraKeypoints(cam.name, cam.size, np.asarray(self.frames)[order], xy, vis)
+
+
+def _existing(path: Path, cam, start: int, stop: int) -> _CameraRows:
+    """The rows of an earlier run's file (resume), refused if it is for another camera or size."""
+    rows = _CameraRows([], [], [])
+    if not path.is_file():
+        return rows
+    kp = read_camera_keypoints(path)
+    if kp.camera != cam.name or tuple(kp.size) != tuple(cam.size):
+        raise InputError(
+            f"an earlier file for camera {kp.camera!r} at {kp.size[0]}x{kp.size[1]} is in the way of camera "
+            f"{cam.name!r} at {cam.size[0]}x{cam.size[1]}; remove it", path=path,
+        )  # fmt: skip
+    for f, xy, vis in zip(kp.frames, kp.xy, kp.visibility, strict=True):
+        rows.add(int(f), xy, vis)
+    return rows
+
+
+def segment_session(
+    session: Session,
+    frames: range,
+    *,
+    detector_factory: Callable[[], Detector] | None = None,
+    threshold: float = 0.5,
+    flush_every: int = 10,
+    progress: Progress | None = None,
+) -> dict:
+    """Write masks and keypoints for ``frames`` of every camera (module docstring); returns a summary
+    (frames done, skipped, views dropped per camera, seconds per image)."""
+    factory = detector_factory or MediaPipeDetector
+    root = session.root
+    cams = session.cameras
+    kp_paths = [keypoints_folder(root) / f"{c.name}.npz" for c in cams]
+    rows = [_existing(p, c, frames.start, frames.stop) for p, c in zip(kp_paths, cams, strict=True)]
+    done = set.intersection(*(set(r.frames) for r in rows)) if rows else set()
+    todo = [f for f in frames if f not in done]
+    summary = {"frames": len(todo), "skipped": len(frames) - len(todo),
+               "dropped": {c.name: 0 for c in cams}, "no_person": {c.name: 0 for c in cams}}  # fmt: skip
+    if not todo:
+        log.info("all %d frames already segmented", len(frames))
+        return summary
+    detectors = [factory() for _ in cams]
+    seconds, images = 0.0, 0
+
+    def flush() -> None:
+        for path, r, cam in zip(kp_paths, rows, cams, strict=True):
+            write_camera_keypoints(path, r.keypoints(cam))
+
+    try:
+        for i, f in enumerate(todo):
+            found = []
+            for c in range(len(cams)):
+                rgb = session.frame(c, f)
+                t0 = time.perf_counter()
+                found.append(detectors[c].detect(rgb))
+                seconds += time.perf_counter() - t0
+                images += 1
+            xy = np.full((len(cams), N_LANDMARKS, 2), np.nan, np.float32)
+            vis = np.zeros((len(cams), N_LANDMARKS), np.float32)
+            for c, d in enumerate(found):
+                if d is not None:
+                    xy[c], vis[c] = d.xy, d.visibility
+            _, inliers, _ = triangulate_ransac(cams, xy, vis)
+            bad = inconsistent_views(inliers, vis)
+            for c, cam in enumerate(cams):
+                d = found[c]
+                if f in rows[c].frames:  # resumed half-way through this frame: redo it
+                    k = rows[c].frames.index(f)
+                    for lst in (rows[c].frames, rows[c].xy, rows[c].vis):
+                        del lst[k]
+                if bad[c]:
+                    summary["dropped"][cam.name] += 1
+                    log.info(
+                        "frame %d, camera %s: the detector followed someone else; view dropped", f, cam.name
+                    )
+                    mask_path(root, cam.name, f).unlink(missing_ok=True)
+                    rows[c].add(
+                        f, np.full((N_LANDMARKS, 2), np.nan, np.float32), np.zeros(N_LANDMARKS, np.float32)
+                    )
+                    continue
+                if d is None:
+                    summary["no_person"][cam.name] += 1
+                    mask = np.zeros((cam.height, cam.width), np.uint8)
+                else:
+                    prob = d.mask
+                    if prob.shape != (cam.height, cam.width):
+                        prob = cv2.resize(prob, cam.size, interpolation=cv2.INTER_LINEAR)
+                    mask = np.where(prob > threshold, 255, 0).astype(np.uint8)
+                _write_mask(mask_path(root, cam.name, f), mask)
+                rows[c].add(f, xy[c], vis[c])
+            if (i + 1) % flush_every == 0:
+                flush()
+            report(progress, i + 1, len(todo), f"frame {f}")
+    finally:
+        flush()  # whole files with exactly the frames done (a failure mid-way resumes from here)
+        for d in detectors:
+            d.close()
+    summary["seconds_per_image"] = seconds / max(images, 1)
+    return summary
+
+
+__all__ = [
+    "EXTRA",
+    "MASKS",
+    "Detection",
+    "Detector",
+    "MediaPipeDetector",
+    "MissingExtraError",
+    "import_mediapipe_pose",
+    "mask_path",
+    "segment_session",
+]
