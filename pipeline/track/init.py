@@ -22,6 +22,13 @@ The relaxed energy guides the pose stages but is not used for the shape: its cov
 bodies larger than the outline (a 72 kg demo performer fitted 150 kg), while the XOR is unbiased
 once the pose fits (80 kg).
 
+With 2D landmarks (``SESSION/keypoints/``, ``mocap segment``; issue #15) the landmarks of the frame
+are triangulated (RANSAC over views) and seed the root position, the heading and the limbs
+(:func:`pipeline.track.keypoint_seed.seed_pose`) before stage 1; stage 2 then refines that one
+heading instead of trying four, and the pose stages add the keypoint term to the silhouette energy.
+At the end the landmark offsets in the bones' frames are fitted on the frame
+(:func:`pipeline.observe.landmark_model.fit_offsets`, ``SUBJECT/keypoint_offsets.npz``).
+
 After every stage the model contour is drawn over each camera image (``SUBJECT/init/NN_stage.png``,
 like fig. 4.19).
 """
@@ -42,10 +49,13 @@ from pipeline.body.skeleton import load_skeleton
 from pipeline.camera.model import triangulate
 from pipeline.core.errors import InputError
 from pipeline.core.progress import Progress, report
-from pipeline.observe.likelihood import make_likelihood
+from pipeline.observe.keypoints import SessionKeypoints, load_session_keypoints
+from pipeline.observe.landmark_model import default_offsets, fit_offsets, save_offsets
+from pipeline.observe.likelihood import LIKELIHOODS, Likelihood, WeightedSum, make_likelihood
 from pipeline.observe.observations import FrameObservations, ObservationConfig, Observer
 from pipeline.optimise import CMAES, Bounds, CMAAnnealing
 from pipeline.render.scene import Scene, project_vertices
+from pipeline.track.keypoint_seed import frame_landmarks, seed_pose
 from pipeline.track.needle_init import fit_needle_subject
 from pipeline.track.overlay import contour_overlay, model_silhouettes, write_png
 from pipeline.track.tracker import LayeredEnergy
@@ -260,6 +270,7 @@ class InitResult:
     features: np.ndarray
     pose: np.ndarray
     stages: list[dict]
+    offsets: np.ndarray | None = None  # (L, 3) landmark offsets fitted at the pose (with keypoints)
 
 
 def initialise(
@@ -270,11 +281,15 @@ def initialise(
     *,
     snapshots: Path | None = None,
     progress: Progress | None = None,
+    keypoints: SessionKeypoints | None = None,
 ) -> InitResult:
-    """Fit shape and pose to one frame by the hierarchy of the module docstring."""
+    """Fit shape and pose to one frame by the hierarchy of the module docstring (seeded by the
+    session's 2D landmarks when ``keypoints`` is given)."""
     config = config or InitConfig()
     obs = observer.observe(frame, colour=False)
     cams = observer.cameras
+    full_cams = observer.session.cameras
+    landmarks = frame_landmarks(keypoints, full_cams, frame) if keypoints is not None else None
     images = observer.images(frame) if snapshots is not None else None
     features = shape.start.copy()
     centre = silhouette_centre(obs, cams)
@@ -296,14 +311,32 @@ def initialise(
     bounds = Bounds(limits.lower, limits.upper)
     pose = sk.zero_pose()
     pose[0:3] = [centre[0] - sk.rest_positions[0, 0], centre[1] - sk.rest_positions[0, 1], lift]
+    seeded = None
+    if landmarks is not None:
+        seeded = seed_pose(sk, landmarks, default_offsets(sk), bounds, start=pose)
+        if seeded is None:
+            log.warning("frame %d: the hips are not triangulated; initialising from silhouettes only", frame)
+        else:
+            pose = seeded[0]
+            log.info("init: pose seeded from the landmarks (RMS %.0f mm)", 1000 * seeded[1])
     rng = np.random.default_rng(config.seed)
     stages: list[dict] = []
     dof = {d.name: i for i, d in enumerate(sk.dofs)}
 
+    def with_keypoints(lik: Likelihood, scene: Scene, layers: int | None = None) -> Likelihood:
+        """``lik`` plus the keypoint term (its registry weight) when the session has landmarks."""
+        if seeded is None:
+            return lik
+        xy, vis = keypoints.frame(frame)
+        kp = make_likelihood("keypoints", obs, scene, layers=layers, xy=xy, visibility=vis, cameras=full_cams,
+                             skeleton=body.skeleton)  # fmt: skip
+        return WeightedSum([(1.0, lik), (LIKELIHOODS["keypoints"].weight, kp)])
+
     def pose_stage(start: np.ndarray, active: list[int], sigma: np.ndarray) -> tuple[np.ndarray, float]:
         """CMA-Annealing over the ``active`` DOFs of ``start``, the other DOFs held."""
         scene = Scene(body.pose_vertices, cams, body.mesh.faces)
-        lik = make_likelihood("silhouette", obs, scene, layers=config.layers)
+        lik = with_keypoints(make_likelihood("silhouette", obs, scene, layers=config.layers), scene,
+                             config.layers)  # fmt: skip
         act = np.array(active)
 
         def energy_of(x: np.ndarray) -> np.ndarray:
@@ -333,7 +366,8 @@ def initialise(
         thigh cannot move back while its calf is straight); one search over all DOFs with a wide
         step (0.35 rad) and a large population finds them (demo walk, frame 0: 96 -> 22 mm)."""
         scene = Scene(body.pose_vertices, cams, body.mesh.faces)
-        lik = make_likelihood(config.fit_energy, obs, scene)
+        lik = with_keypoints(make_likelihood(config.fit_energy, obs, scene), scene)
+        lik.set_layer(config.layers - 1)
         sigma = np.array([0.03 if d.name.startswith("root_t") else config.refine_sigma for d in sk.dofs])
         best = (float(lik(start[None])[0]), start)
         for _ in range(config.refine_restarts):
@@ -407,10 +441,11 @@ def initialise(
     _finish("torso_translation", e)
     # Silhouettes leave the heading ambiguous (front / back with the legs swapped): fit the torso
     # from four headings, then the limbs for the two best distinct ones, and keep the better.
-    travel = travel_direction(observer, frame)
+    travel = travel_direction(observer, frame) if seeded is None else None
     sigma_torso = np.array([0.05, 0.05, 0.04, 0.3, 0.1, 0.1])
     candidates = []
-    for k in range(4):
+    # the landmarks fix the heading (front / back, left / right): refine that one only
+    for k in range(4 if seeded is None else 1):
         start = pose.copy()
         start[dof["root_yaw"]] += k * np.pi / 2
         fitted, e = pose_stage(start, root_t + root_r, sigma_torso)
@@ -448,7 +483,10 @@ def initialise(
         all_pose = list(range(sk.n_dofs))
         shape_stage("shape_and_pose", all_pose, 0.04)
         body = shape.make(features)
-    return InitResult(body, features, pose, stages)
+    offsets = None
+    if landmarks is not None:
+        offsets = fit_offsets(pose[None], body.skeleton, landmarks[None])
+    return InitResult(body, features, pose, stages, offsets)
 
 
 def travel_direction(
@@ -555,7 +593,10 @@ def run_init(
     out = Path(out)
     snaps = out / "init"
     snaps.mkdir(parents=True, exist_ok=True)
-    result = initialise(observer, frame, shape, config, snapshots=snaps, progress=progress)
+    keypoints = load_session_keypoints(session.root, session.cameras, session.n_frames)
+    result = initialise(
+        observer, frame, shape, config, snapshots=snaps, progress=progress, keypoints=keypoints
+    )
     if body == "needle":
         fit_needle_subject(
             observer, frame, result.pose, skeleton=result.body.skeleton, out=out, progress=progress
@@ -563,6 +604,8 @@ def run_init(
         result.body = load_body(out)
     else:
         shape.save(result.body, result.features, result.pose, out)
+    if result.offsets is not None:
+        save_offsets(out, result.offsets)
     verts = result.body.mesh.vertices
     summary = {
         "frame": frame,

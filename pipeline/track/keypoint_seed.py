@@ -69,7 +69,7 @@ def seed_pose(
     shift = mid_obs - 0.5 * (mp[int(np.argmin(cost)), lh] + mp[int(np.argmin(cost)), rh])
     x0[0:3] += shift
     lo, hi = np.asarray(bounds.lower, dtype=np.float64), np.asarray(bounds.upper, dtype=np.float64)
-    eps = 1e-9
+    eps = 1e-4  # strictly inside: least_squares (trf) barely moves from a start on a bound
     x0 = np.clip(x0, lo + eps, hi - eps)
     rot = np.ones(skeleton.n_dofs, dtype=bool)
     rot[0:3] = False
