@@ -94,7 +94,9 @@ def test_keypoints_round_trip_and_refusals(walk, tmp_path):
     with pytest.raises(InputError, match=r"cam_3\.npz: unreadable"):
         load_session_keypoints(bad, session.cameras, session.n_frames)
     with pytest.raises(InputError, match="xy has shape"):
-        CameraKeypoints("cam_0", (200, 150), [0, 1], np.zeros((1, N_LANDMARKS, 2)), np.zeros((2, N_LANDMARKS)))
+        CameraKeypoints(
+            "cam_0", (200, 150), [0, 1], np.zeros((1, N_LANDMARKS, 2)), np.zeros((2, N_LANDMARKS))
+        )
 
 
 def test_ransac_drops_the_view_that_follows_another_person(walk, tmp_path):
@@ -175,7 +177,10 @@ def test_seed_from_triangulated_landmarks_recovers_the_pose(walk):
     np.testing.assert_allclose(fit_offsets(poses[:1], sk, shifted), off, atol=1e-6)
     # ... but at most MAX_OFFSET from the default
     shifted[0, MODEL_INDICES] += 1.0
-    assert np.linalg.norm(fit_offsets(poses[:1], sk, shifted) - default_offsets(sk), axis=-1).max() <= 0.12 + 1e-9
+    assert (
+        np.linalg.norm(fit_offsets(poses[:1], sk, shifted) - default_offsets(sk), axis=-1).max()
+        <= 0.12 + 1e-9
+    )
 
 
 def test_root_volume_is_where_two_cameras_see(walk):
