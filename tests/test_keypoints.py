@@ -58,8 +58,11 @@ def fake_landmarks(session_root, poses, skeleton, rng, noise=NOISE_PX, shift=Non
 @pytest.fixture(scope="module")
 def walk(tmp_path_factory):
     root = tmp_path_factory.mktemp("kp") / "walk"
-    make_session(read_bvh(DEMO_CLIP), root, config=SynthConfig(frames=4, start=20, rig=RingRig(size=(200, 150)),
-                                                               seed=2))  # fmt: skip
+    make_session(
+        read_bvh(DEMO_CLIP),
+        root,
+        config=SynthConfig(frames=4, start=20, rig=RingRig(size=(200, 150)), seed=2),
+    )
     body = load_body(root / "gt" / "subject")
     poses = np.load(root / "gt" / "poses.npz")["poses"]
     session = fake_landmarks(root, poses, body.skeleton, np.random.default_rng(0))
@@ -76,8 +79,9 @@ def test_keypoints_round_trip_and_refusals(walk, tmp_path):
     bad = tmp_path / "s"
     (bad / "keypoints").mkdir(parents=True)
     for c in session.cameras:
-        write_camera_keypoints(bad / "keypoints" / f"{c.name}.npz", read_camera_keypoints(
-            root / "keypoints" / f"{c.name}.npz"))  # fmt: skip
+        write_camera_keypoints(
+            bad / "keypoints" / f"{c.name}.npz", read_camera_keypoints(root / "keypoints" / f"{c.name}.npz")
+        )
     extra = CameraKeypoints("cam_4", (200, 150), one.frames, one.xy, one.visibility)
     write_camera_keypoints(bad / "keypoints" / "cam_4.npz", extra)
     with pytest.raises(InputError, match=r"cam_4\.npz.*calibration does not have \(4 cameras"):
@@ -127,8 +131,16 @@ def test_keypoint_energy_is_lowest_at_the_true_pose(walk):
     obs = observer.observe(2, colour=False)
     scene = Scene(body.pose_vertices, observer.cameras, body.mesh.faces)
     xy, vis = kp.frame(2)
-    lik = make_likelihood("keypoints", obs, scene, layers=10, xy=xy, visibility=vis, cameras=session.cameras,
-                          skeleton=body.skeleton)  # fmt: skip
+    lik = make_likelihood(
+        "keypoints",
+        obs,
+        scene,
+        layers=10,
+        xy=xy,
+        visibility=vis,
+        cameras=session.cameras,
+        skeleton=body.skeleton,
+    )
     lik.set_layer(9)
     truth = poses[2]
     e_true = float(lik(truth[None])[0])
@@ -140,16 +152,18 @@ def test_keypoint_energy_is_lowest_at_the_true_pose(walk):
     # (a twist about a bone through its landmarks, e.g. a hip rotation with the knee straight, moves no
     # landmark: the noise decides there; every step that moves some landmark by 2 cm must cost more)
     off = default_offsets(body.skeleton)
-    shift = np.linalg.norm(model_points(around, body.skeleton, off) - model_points(truth[None], body.skeleton, off),
-                           axis=-1).max(1)  # fmt: skip
+    shift = np.linalg.norm(
+        model_points(around, body.skeleton, off) - model_points(truth[None], body.skeleton, off), axis=-1
+    ).max(1)
     assert (shift > 0.02).sum() >= 30
     assert np.all(e_around[shift > 0.02] > e_true)
     # random poses around the truth: none lower, and the energy grows with the joint error
     cloud = truth + rng.normal(0, 1, (200, truth.size)) * np.where(np.arange(truth.size) < 3, 0.03, 0.1)
     e_cloud = lik(cloud)
     assert e_cloud.min() > e_true
-    err = np.linalg.norm(joint_positions(cloud, body.skeleton) - joint_positions(truth[None], body.skeleton),
-                         axis=-1).mean(1)  # fmt: skip
+    err = np.linalg.norm(
+        joint_positions(cloud, body.skeleton) - joint_positions(truth[None], body.skeleton), axis=-1
+    ).mean(1)
     assert np.corrcoef(err, e_cloud)[0, 1] > 0.6
     # the scale: with its registry weight, a near miss costs about what the relaxed silhouette adds
     sil = make_likelihood("silhouette", obs, scene, layers=10)
@@ -192,8 +206,9 @@ def test_root_volume_is_where_two_cameras_see(walk):
     pts[:, 2] = 1.0
     count = sum(
         ((d > 0) & (px[:, 0] >= 0) & (px[:, 0] <= c.width - 1) & (px[:, 1] >= 0) & (px[:, 1] <= c.height - 1))
-        for c in session.cameras for px, d in [c.project_with_depth(pts)]
-    )  # fmt: skip
+        for c in session.cameras
+        for px, d in [c.project_with_depth(pts)]
+    )
     seen = pts[count >= 2, :2]
     assert np.all(seen >= lo - 0.05) and np.all(seen <= hi + 0.05)
     np.testing.assert_allclose(seen.min(0), lo, atol=0.8)  # (random points miss the thin corners)
@@ -212,8 +227,24 @@ def test_tracking_with_keypoints_and_its_refusal(walk, tmp_path, capsys):
     (bare / "calibration.toml").write_bytes((root / "calibration.toml").read_bytes())
     for c in session.names:
         (bare / c).symlink_to(root / c)
-    code = main(["track", str(bare), "--subject", str(root / "gt" / "subject"), "--out", str(tmp_path / "o"),
-                 "--likelihood", "silhouette+keypoints", "--particles", "10", "--layers", "2", "--popsize", "5"])  # fmt: skip
+    code = main(
+        [
+            "track",
+            str(bare),
+            "--subject",
+            str(root / "gt" / "subject"),
+            "--out",
+            str(tmp_path / "o"),
+            "--likelihood",
+            "silhouette+keypoints",
+            "--particles",
+            "10",
+            "--layers",
+            "2",
+            "--popsize",
+            "5",
+        ]
+    )
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and "run `mocap segment SESSION` first" in err[0]
     assert not (tmp_path / "o" / "motion.bvh").exists()

@@ -45,8 +45,11 @@ class TruthDetector:
 @pytest.fixture(scope="module")
 def walk(tmp_path_factory):
     root = tmp_path_factory.mktemp("seg") / "walk"
-    make_session(read_bvh(DEMO_CLIP), root, config=SynthConfig(frames=N_FRAMES, start=20,
-                                                               rig=RingRig(size=(160, 120)), seed=2))  # fmt: skip
+    make_session(
+        read_bvh(DEMO_CLIP),
+        root,
+        config=SynthConfig(frames=N_FRAMES, start=20, rig=RingRig(size=(160, 120)), seed=2),
+    )
     return root
 
 
@@ -59,8 +62,10 @@ def factory_for(root, session, start=0):
     def make():
         c = len(made)
         cam = session.cameras[c]
-        masks = [cv2.imread(str(root / "gt" / "masks" / cam.name / f"{f:06d}.png"), 0) > 127
-                 for f in range(N_FRAMES)]  # fmt: skip
+        masks = [
+            cv2.imread(str(root / "gt" / "masks" / cam.name / f"{f:06d}.png"), 0) > 127
+            for f in range(N_FRAMES)
+        ]
         d = TruthDetector(cam.project(pts), masks)
         d.k = start
         made.append(d)
