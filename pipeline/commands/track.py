@@ -22,8 +22,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--likelihood",
         default="silhouette",
-        help="silhouette|xor|colour|ciede2000|mi|gradual|compressive, combinable with + (default silhouette)",
+        help="silhouette|xor|colour|ciede2000|mi|gradual|compressive|keypoints, combinable with + "
+        "(default silhouette; keypoints needs SESSION/keypoints/ from mocap segment)",
     )
+    parser.add_argument(
+        "--no-reinit", action="store_true",
+        help="never restart a lost frame from the landmark seed (with SESSION/keypoints/ it does by default)",
+    )  # fmt: skip
     parser.add_argument(
         "--optimiser",
         choices=TRACKER_METHODS,
@@ -66,6 +71,7 @@ def config_from_args(args: argparse.Namespace):
         perturbation=args.perturbation,
         long_side=args.resolution,
         seed=args.seed,
+        reinit=not args.no_reinit,
     )
 
 
@@ -87,6 +93,12 @@ def run(args: argparse.Namespace) -> int:
     )
     t = report["totals"]
     print(f"tracked {t['frames']} frames, {t['seconds_per_frame']:.2f} s per frame -> {args.out}/motion.bvh")
+    kp = report.get("keypoints")
+    if kp and kp["median_px"] is not None:
+        line = f"keypoints: model landmarks a median {kp['median_px']:.1f} px from the detected ones"
+        if kp["reinitialised_frames"]:
+            line += f"; re-initialised frames {kp['reinitialised_frames']}"
+        print(line)
     if "silhouette_iou" in report:
         print(f"silhouette IoU (model vs foreground) {report['silhouette_iou']['mean']:.3f}")
     ev = report.get("evaluation")

@@ -2,6 +2,8 @@
 
 - :mod:`~pipeline.track.observations`: per-frame images at the tracking resolution, silhouettes, CIELab.
 - :mod:`~pipeline.track.init`: shape and first pose fitted by synthesis (4.4.2, fig. 4.18, Alg. 9).
+- :mod:`~pipeline.track.keypoint_seed`: a pose seeded from triangulated landmarks (init, re-init) and
+  the volume two cameras see (the root's bounds) (#15).
 - :mod:`~pipeline.track.tracker`: sequential Bayesian tracking, predict + optimise per frame (Alg. 5 / 8 / 9).
 - :mod:`~pipeline.track.export`: pose vectors -> BVH / ASF-AMC motion with identity rest orientations.
 - :mod:`~pipeline.track.outputs`: BVH, ASF/AMC, joints.csv, pose.npz, report.json, written atomically.
