@@ -13,7 +13,8 @@
 - :mod:`~pipeline.observe.compressive`: Haar wavelets, K-sparse, measurements (7.3).
 - :mod:`~pipeline.observe.likelihood`: batched energies ``E(poses (N, D)) -> (N,)`` over views and
   ``LIKELIHOODS``, the one table of their names (``silhouette`` = relaxed eq. 6.1.1, ``xor``,
-  ``colour``, ``ciede2000``, ``mi``, ``gradual``, ``compressive``, ``keypoints``), built by ``make_likelihood``.
+  ``colour``, ``ciede2000``, ``mi``, ``gradual``, ``compressive``, ``keypoints``), built by
+  ``make_likelihood``.
 - :mod:`~pipeline.observe.keypoints`: 2D body landmarks, ``SESSION/keypoints/<cam>.npz`` (#15).
 - :mod:`~pipeline.observe.landmark_model`: landmarks triangulated by RANSAC over views, views on
   another person, the model's landmark points and their offsets in the bones' frames (#15).

@@ -364,14 +364,15 @@ class Tracker:
         return {"xy": xy, "visibility": vis, "cameras": self.observer.session.cameras,
                 "skeleton": self.body.skeleton, "offsets": self.offsets}
 
-    def keypoint_errors(self, poses: np.ndarray, frame: int) -> np.ndarray:
-        """(N, Vw, L) full-resolution pixel distances of the model's landmark points (NaN: unused)."""
-        obs = self.observer.observe(frame, colour=False)
+    def keypoint_errors(self, poses: np.ndarray, frame: int, obs=None) -> np.ndarray:
+        """(N, Vw, L) full-resolution pixel distances of the model's landmark points (NaN: unused);
+        ``obs``: the frame's observations if at hand."""
+        obs = obs if obs is not None else self.observer.observe(frame, colour=False)
         scene = Scene(self.body.pose_vertices, self.observer.cameras, self.faces)
         return KeypointReprojection(obs, scene, **self._keypoint_arguments(frame)).pixel_errors(poses)
 
-    def _lost(self, pose: np.ndarray, frame: int, energy: float, history: list[float]) -> bool:
-        err = self.keypoint_errors(pose[None], frame)[0]
+    def _lost(self, pose: np.ndarray, frame: int, energy: float, history: list[float], obs) -> bool:
+        err = self.keypoint_errors(pose[None], frame, obs)[0]
         diag = np.array([float(np.hypot(*c.size)) for c in self.observer.session.cameras])
         share = err / diag[:, None]
         if np.isfinite(share).sum() >= 6 and float(np.nanmedian(share)) > self.config.reinit_share:
@@ -455,7 +456,7 @@ class Tracker:
             lik.set_layer(self.config.layers - 1)
             e_final = float(lik(est[None])[0])
             if (self.keypoints is not None and self.config.reinit
-                    and self._lost(est, f, e_final, record.energy)):
+                    and self._lost(est, f, e_final, record.energy, lik.obs)):
                 after = seq.state
                 seq.state = kept_state  # restart the frame, not the next one, from the seed
                 again = self._reinitialise(seq, f, est, e_final, lik)
