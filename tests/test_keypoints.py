@@ -1,6 +1,8 @@
 """2D landmarks as evidence (issue #15, items 3-4): the keypoints format and its refusals, RANSAC over
 views, the keypoint energy's minimum at the true pose, the landmark seed, tracking with the term."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -35,7 +37,7 @@ from pipeline.synth.cameras import RingRig
 from pipeline.synth.session import SynthConfig, make_session
 from pipeline.track.keypoint_seed import seed_pose, seen_volume
 from pipeline.track.run import track_session
-from pipeline.track.tracker import TrackConfig
+from pipeline.track.tracker import TrackConfig, Tracker
 
 NOISE_PX = 1.0
 
@@ -248,3 +250,24 @@ def test_tracking_with_keypoints_and_its_refusal(walk, tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and "run `mocap segment SESSION` first" in err[0]
     assert not (tmp_path / "o" / "motion.bvh").exists()
+
+
+def test_a_lost_track_restarts_from_the_landmark_seed(walk):
+    root, session, body, poses = walk
+    start = poses[0].copy()
+    start[body.skeleton.dof_index("root_yaw")] += np.pi  # facing backwards, 0.6 m off: lost from the start
+    start[0] += 0.6
+    lost = dataclasses.replace(body, initial_pose=start)
+    observer = Observer(session, ObservationConfig(long_side=200))
+    kp = load_session_keypoints(root, session.cameras, session.n_frames)
+    errors = {}
+    for reinit in (False, True):
+        cfg = TrackConfig(particles=10, layers=4, popsize=10, long_side=200, seed=1, reinit=reinit)
+        tracker = Tracker(observer, lost, cfg, keypoints=kp)
+        record = tracker.run([0])
+        pred = joint_positions(record.arrays(body.skeleton.n_dofs)["poses"], body.skeleton)
+        errors[reinit] = float(
+            np.linalg.norm(pred - joint_positions(poses[:1], body.skeleton), axis=-1).mean()
+        )
+        assert tracker.reinitialised == ([0] if reinit else [])
+    assert errors[True] < 0.08 < errors[False]

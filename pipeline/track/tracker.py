@@ -137,7 +137,7 @@ class TrackConfig:
     seed : random seed; frame ``t`` uses ``default_rng([seed, t])``.
     reinit : re-initialise lost frames from the landmark seed (needs ``SESSION/keypoints/``).
     reinit_share : a frame is lost when its median landmark distance exceeds this share of the
-        image diagonal (0.05: 110 px at 1080x1920) ...
+        image diagonal (0.03: 66 px at 1080x1920, about 16 cm at 3.5 m) ...
     reinit_energy : ... or its energy this many times the median energy of the frames before.
     """
 
@@ -154,7 +154,7 @@ class TrackConfig:
     perturbation: str = "additive"
     seed: int = 0
     reinit: bool = True
-    reinit_share: float = 0.05
+    reinit_share: float = 0.03
     reinit_energy: float = 3.0
 
     def __post_init__(self) -> None:
@@ -381,7 +381,10 @@ class Tracker:
 
     def _reinitialise(self, seq: SequentialOptimiser, frame: int, est: np.ndarray, energy: float,
                       lik: Likelihood) -> tuple[np.ndarray, float, object] | None:
-        """Search ``frame`` again from the landmark seed; the result if it is better, else None."""
+        """Search ``frame`` again from the landmark seed; the result if it is better, else None.
+
+        Better means a lower frame energy plus keypoint term (the term is added for the comparison
+        when the tracker's likelihood lacks it: silhouettes alone cannot tell a body turned round)."""
         points = frame_landmarks(self.keypoints, self.observer.session.cameras, frame)
         seeded = seed_pose(self.body.skeleton, points, self.offsets, self.bounds, start=est)
         if seeded is None:
@@ -394,7 +397,15 @@ class Tracker:
         new = self._estimate(res)
         lik.set_layer(self.config.layers - 1)
         e = float(lik(new[None])[0])
-        if e >= energy:
+        extra = 0.0, 0.0
+        if not self.config.needs_keypoints:
+            scene = Scene(self.body.pose_vertices, self.observer.cameras, self.faces)
+            kp = KeypointReprojection(lik.obs, scene, **self._keypoint_arguments(frame))
+            kp.set_layer(self.config.layers - 1)
+            w = LIKELIHOODS["keypoints"].weight
+            k_old, k_new = kp(np.stack([est, new]))
+            extra = w * float(k_old), w * float(k_new)
+        if e + extra[1] >= energy + extra[0]:
             seq.state = kept_state
             return None
         seq.state = replace(seq.state, frame=(kept_state.frame if kept_state is not None else 0) + 1)
