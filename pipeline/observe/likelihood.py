@@ -55,7 +55,7 @@ from pipeline.render.fused import (
     silhouette_target,
 )
 from pipeline.render.raster import render_colour
-from pipeline.render.scene import SENTINEL_L, Projector, Scene
+from pipeline.render.scene import SENTINEL_L, Scene
 
 log = logging.getLogger(__name__)
 
@@ -421,7 +421,7 @@ class KeypointReprojection(Likelihood):
     and ``E`` the mean over the views that see any landmark (0 if none does). ``rho`` is bounded by
     1, so a landmark on the wrong person or limb costs at most as much as one missed entirely: with
     ``sigma = 0.02`` (38 px at 1080x1920) a model 10 px off costs 0.07 per landmark, 100 px 0.87.
-    Batched over poses (forward kinematics) and views (one projection call); no rendering.
+    Batched over poses (forward kinematics) and landmarks; no rendering.
     ``set_layer`` narrows ``sigma`` from ``sigma_wide`` to ``sigma`` over the first layers, like the
     silhouette relaxation (6.1).
 
@@ -451,7 +451,7 @@ class KeypointReprojection(Likelihood):
             raise InputError(f"{len(cameras)} cameras for {obs.n_views} views", field="cameras")
         self.skeleton = skeleton
         self.offsets = default_offsets(skeleton) if offsets is None else np.asarray(offsets, dtype=np.float64)
-        self.projector = Projector(cameras)
+        self.cameras = list(cameras)
         self.observed = xy[:, MODEL_INDICES]  # (Vw, L, 2)
         w = np.where(np.isfinite(self.observed).all(-1), vis[:, MODEL_INDICES], 0.0)
         self.weights = np.where(w >= min_visibility, w, 0.0)  # (Vw, L)
@@ -472,10 +472,17 @@ class KeypointReprojection(Likelihood):
     def pixel_errors(self, poses: np.ndarray) -> np.ndarray:
         """(N, Vw, L) distances in full-resolution pixels, NaN where a landmark is not used."""
         pts = model_points(_poses(poses), self.skeleton, self.offsets)  # (N, L, 3)
-        px = self.projector(pts)  # (N, Vw, L, 3)
-        err = np.linalg.norm(px[..., :2] - np.nan_to_num(self.observed)[None], axis=-1)
+        # a few points per view: the camera's numpy steps (world -> camera -> pixels); the parallel
+        # kernel of project_points costs more in thread start-up than in work here (14 ms a call)
+        out = []
+        for v, cam in enumerate(self.cameras):
+            local = cam.world_to_camera(pts)  # (N, L, 3)
+            px, depth = cam.camera_points_to_pixels(local), local[..., 2]
+            e = np.linalg.norm(px - np.nan_to_num(self.observed[v])[None], axis=-1)
+            e[(depth <= 0) | ~np.isfinite(e)] = np.nan
+            out.append(e)
+        err = np.stack(out, axis=1)  # (N, Vw, L)
         err[:, self.weights <= 0] = np.nan
-        err[~np.isfinite(err) | (px[..., 2] <= 0)] = np.nan
         return err
 
     def energy_of(self, poses: np.ndarray, screen: np.ndarray | None) -> np.ndarray:
