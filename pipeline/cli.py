@@ -35,6 +35,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "evaluate": ("evaluate", "mean per-joint position error against ground truth"),
     "bench": ("bench", "benchmarks: io, body, optimisers, render, likelihood, sessions, track"),
     "demo": ("demo", "run the whole pipeline on the shipped demo clip"),
+    "export": ("export", "the tracked subject (skinned, textured, animated) as FBX or glTF, by Blender"),
     "calibration": ("calibration", "other tools' calibrations in (convert); floor and up axis (align)"),
 }
 
