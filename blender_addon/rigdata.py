@@ -494,6 +494,26 @@ def read_subject(folder: str) -> dict[str, np.ndarray]:
             "weights": np.asarray(subject.skin_weights_for(sk), dtype=np.float64)}
 
 
+FULL_TEXTURE = "texture_full.png"  # SUBJECT/texture.png (proxy atlas) on the full mesh's MakeHuman UVs
+FULL_TEXTURE_SIZE = 0  # texels: 0 = as many as texture.png has
+
+
+def full_mesh_texture(folder: str, size: int = FULL_TEXTURE_SIZE) -> str:
+    """``SUBJECT/texture_full.png``, made from ``SUBJECT/texture.png`` when missing or older; its path.
+
+    ``mocap texture`` blends onto the tracking proxy's xatlas atlas; the mesh Blender shows is the full
+    MakeHuman mesh with MakeHuman's UVs, so the texture is carried over to those UVs first
+    (:func:`pipeline.texture.session.write_full_mesh_texture`).
+    """
+    full = os.path.join(folder, FULL_TEXTURE)
+    atlas = os.path.join(folder, "texture.png")
+    if os.path.isfile(full) and (not os.path.isfile(atlas) or os.path.getmtime(full) >= os.path.getmtime(atlas)):
+        return full
+    from pipeline.texture.session import write_full_mesh_texture  # noqa: PLC0415
+
+    return str(write_full_mesh_texture(folder, full, size=size))
+
+
 def save_arrays(path: str, arrays: dict[str, np.ndarray]) -> None:
     tmp = path + ".tmp.npz"
     np.savez(tmp, **arrays)
@@ -511,7 +531,7 @@ def load_arrays(path: str) -> dict[str, np.ndarray]:
 def main(argv: Sequence[str] | None = None) -> int:
     """``python rigdata.py read-motion IN OUT.npz [--asf A] [--units U]`` /
     ``write-motion IN.npz OUT [--format bvh|amc]`` / ``read-cameras IN OUT.npz`` /
-    ``read-subject SUBJECT OUT.npz``.
+    ``read-subject SUBJECT OUT.npz`` / ``full-texture SUBJECT [--size N]``.
 
     Used by the add-on when the pipeline is installed in another Python (preferences' Pipeline
     Python). Errors print one line on stderr and exit 2.
@@ -534,6 +554,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     p = sub.add_parser("read-subject")
     p.add_argument("inp")
     p.add_argument("out")
+    p = sub.add_parser("full-texture")
+    p.add_argument("inp")
+    p.add_argument("--size", type=int, default=FULL_TEXTURE_SIZE)
     args = parser.parse_args(argv)
     try:
         if args.cmd == "read-motion":
@@ -543,6 +566,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 print(name)
         elif args.cmd == "read-subject":
             save_arrays(args.out, read_subject(args.inp))
+        elif args.cmd == "full-texture":
+            print(full_mesh_texture(args.inp, args.size))
         else:
             read_cameras(args.inp).save(args.out)
     except (ValueError, OSError, ImportError) as exc:

@@ -189,10 +189,26 @@ def load_subject_folder(context: bpy.types.Context, folder: str,
         [str(n) for n in arrays["joint_names"]], arrays["parents"], arrays["positions"], arrays["weights"])
     mesh_ob, arm_ob = build_rigged_mesh(context, name, arrays["vertices"], arrays["faces"], names, parents,
                                         heads, tails, weights, uvs=arrays["uvs"], face_uvs=arrays["face_uvs"])
-    texture = os.path.join(folder, "texture.png")
-    if os.path.isfile(texture):
+    texture = subject_texture(context, folder)
+    if texture:
         mesh_ob.data.materials.append(textured_material(name + "Skin", texture))
     return mesh_ob, arm_ob
+
+
+def subject_texture(context: bpy.types.Context, folder: str) -> str:
+    """The subject's texture on the full mesh's UVs (``texture_full.png``, made from the proxy-atlas
+    ``texture.png`` when needed, :func:`..rigdata.full_mesh_texture`); "" when there is none."""
+    from .. import backend, preferences, rigdata
+
+    if not os.path.isfile(os.path.join(folder, "texture.png")):
+        full = os.path.join(folder, rigdata.FULL_TEXTURE)
+        return full if os.path.isfile(full) else ""
+    if backend.pipeline_in_process():
+        return rigdata.full_mesh_texture(folder)
+    prefs = preferences.get_preferences(context)
+    python = backend.pipeline_python(prefs.python_path if prefs else "")
+    backend.run_worker(python, ["full-texture", folder])
+    return os.path.join(folder, rigdata.FULL_TEXTURE)
 
 
 def textured_material(name: str, image_path: str) -> bpy.types.Material:

@@ -154,6 +154,40 @@ def load_texture(subject: str | os.PathLike) -> np.ndarray:
     return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB).astype(np.float64) / 255.0
 
 
+def write_full_mesh_texture(
+    subject: str | os.PathLike,
+    out: str | os.PathLike | None = None,
+    texture: np.ndarray | None = None,
+    proxy=None,
+    size: int = 0,
+) -> Path:
+    """The proxy-atlas texture carried over to the full mesh's MakeHuman UVs, written as PNG.
+
+    This is what Blender shows on the subject's full mesh (its UVs are MakeHuman's, not the proxy's
+    xatlas atlas that ``texture.png`` is in; :func:`pipeline.texture.transfer.transfer_texture`).
+
+    Parameters
+    ----------
+    subject : the subject folder.
+    out : the PNG to write (default ``SUBJECT/texture_full.png``).
+    texture : (H, W, 3) float proxy-atlas texture (default: ``SUBJECT/texture.png``).
+    proxy : the subject's proxy (default: ``SUBJECT/proxy.npz``).
+    size : texels of the square full-mesh atlas (0: the longer side of ``texture``).
+    """
+    from pipeline.body.proxy import load_proxy
+    from pipeline.body.subject import load_subject, subject_body_mesh
+    from pipeline.texture.transfer import transfer_texture
+
+    texture = load_texture(subject) if texture is None else texture
+    proxy = load_proxy(subject) if proxy is None else proxy
+    full = subject_body_mesh(load_subject(subject), uvs=True)
+    size = int(size) or max(texture.shape[:2])
+    full_tex = transfer_texture(
+        texture, proxy.vertices, proxy.triangles, proxy.uvs, full.vertices, full.faces, full.uvs, (size, size)
+    )
+    return save_png(Path(subject) / "texture_full.png" if out is None else out, full_tex)
+
+
 def load_cases(subject: str | os.PathLike) -> np.ndarray:
     """``SUBJECT/texture_cases.png`` back as the (H, W) int8 case map (0 outside, 1, 2, 3: the 6.2 cases)."""
     path = Path(subject)
@@ -372,16 +406,8 @@ def texture_session(
             save_png(prev_path, sheet)
             written["preview"] = str(prev_path)
         if full_mesh:
-            from pipeline.body.subject import load_subject, subject_body_mesh
-            from pipeline.texture.transfer import transfer_texture
-
-            full = subject_body_mesh(load_subject(subject), uvs=True)
-            full_tex = transfer_texture(
-                result.texture, proxy.vertices, proxy.triangles, proxy.uvs,
-                full.vertices, full.faces, full.uvs, (full_mesh, full_mesh),
-            )  # fmt: skip
             full_path = tex_path.with_name(tex_path.stem + "_full.png")
-            save_png(full_path, full_tex)
+            write_full_mesh_texture(subject, full_path, result.texture, proxy, full_mesh)
             written["full_mesh"] = str(full_path)
         n = session.n_cameras
         errors = reprojection_errors(posed_arr[0], proxy.triangles, proxy.uvs, result.texture,
