@@ -43,8 +43,22 @@ def subject_dir(tmp_path_factory, small_shape_space, mocap_assets):
 
     root = tmp_path_factory.mktemp("subject17")
     space = mocap_assets.parent / f"shape_space_grid2_v{ss.FORMAT_VERSION}.npz"
-    assert cli.main(["-q", "subject", "make", "--features", "height=1.75", "--out", str(root / "subject"),
-                     "--shape-space", str(space)]) == 0
+    assert (
+        cli.main(
+            [
+                "-q",
+                "subject",
+                "make",
+                "--features",
+                "height=1.75",
+                "--out",
+                str(root / "subject"),
+                "--shape-space",
+                str(space),
+            ]
+        )
+        == 0
+    )
     return root / "subject"
 
 

@@ -110,6 +110,59 @@ class MOCAP_OT_export_amc(_ExportMotion, bpy.types.Operator):
     fmt = "amc"
 
 
+def _subject_to_export(context: bpy.types.Context):
+    """(mesh, armature): the active mesh if an armature deforms it, else the scene's Mocap subject."""
+    from ..subject import work as subject_work
+    from . import scene_export
+
+    ob = context.view_layer.objects.active
+    mesh = ob if ob is not None and ob.type == "MESH" else subject_work.subject_objects(context)[0]
+    arm = scene_export.driving_armature(mesh) if mesh is not None else None
+    return mesh, arm
+
+
+class MOCAP_OT_export_subject(ExportHelper, bpy.types.Operator):
+    """Export the subject (skinned, textured) with its animation as FBX or glTF (Blender's exporters)"""
+
+    bl_idname = "mocap.export_subject"
+    bl_label = "Export Subject (FBX / glTF)"
+    filename_ext = ".fbx"
+    filter_glob: StringProperty(default="*.fbx;*.glb;*.gltf", options={"HIDDEN"})
+    file_format: EnumProperty(name="Format", default="fbx", items=[
+        ("fbx", "FBX", "Autodesk FBX (MotionBuilder, Maya, Unreal, Unity)"),
+        ("glb", "glTF Binary (.glb)", "one file with the texture inside"),
+        ("gltf", "glTF Separate (.gltf)", "JSON, binary buffer and texture files")])
+
+    @classmethod
+    def poll(cls, context: bpy.types.Context) -> bool:
+        mesh, arm = _subject_to_export(context)
+        if arm is None:
+            cls.poll_message_set("Select a mesh driven by an armature (e.g. the tracked subject)")
+        return arm is not None
+
+    def check(self, context: bpy.types.Context) -> bool:
+        import os
+
+        self.filename_ext = "." + self.file_format
+        base, ext = os.path.splitext(self.filepath)
+        if ext.lower() != self.filename_ext:
+            self.filepath = base + self.filename_ext
+            return True
+        return False
+
+    def execute(self, context: bpy.types.Context) -> set[str]:
+        from . import scene_export
+
+        mesh, arm = _subject_to_export(context)
+        try:
+            scene_export.export_subject(context, mesh, arm, self.filepath, self.file_format)
+        except ERRORS as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        self.report({"INFO"}, f"wrote {self.filepath} ({mesh.name} driven by {arm.name})")
+        return {"FINISHED"}
+
+
 def menu_import(self, context: bpy.types.Context) -> None:
     self.layout.operator(MOCAP_OT_import_bvh.bl_idname, text="Motion Capture BVH (.bvh)")
     self.layout.operator(MOCAP_OT_import_amc.bl_idname, text="Motion Capture ASF/AMC (.asf/.amc)")
@@ -118,6 +171,8 @@ def menu_import(self, context: bpy.types.Context) -> None:
 def menu_export(self, context: bpy.types.Context) -> None:
     self.layout.operator(MOCAP_OT_export_bvh.bl_idname, text="Motion Capture BVH (.bvh)")
     self.layout.operator(MOCAP_OT_export_amc.bl_idname, text="Motion Capture ASF/AMC (.asf/.amc)")
+    self.layout.operator(MOCAP_OT_export_subject.bl_idname, text="Motion Capture Subject (.fbx/.glb)")
 
 
-classes = (MOCAP_OT_import_bvh, MOCAP_OT_import_amc, MOCAP_OT_export_bvh, MOCAP_OT_export_amc)
+classes = (MOCAP_OT_import_bvh, MOCAP_OT_import_amc, MOCAP_OT_export_bvh, MOCAP_OT_export_amc,
+           MOCAP_OT_export_subject)

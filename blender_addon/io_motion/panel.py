@@ -26,6 +26,11 @@ class MOCAP_PT_io(bpy.types.Panel):
         row = col.row(align=True)
         row.operator("mocap.export_bvh", text="BVH", icon="EXPORT")
         row.operator("mocap.export_amc", text="ASF/AMC", icon="EXPORT")
+        col = layout.column(align=True)
+        col.label(text="Export subject with its animation")
+        row = col.row(align=True)
+        row.operator("mocap.export_subject", text="FBX", icon="EXPORT").file_format = "fbx"
+        row.operator("mocap.export_subject", text="glTF", icon="EXPORT").file_format = "glb"
 
 
 classes = (MOCAP_PT_io,)

@@ -49,21 +49,35 @@ def driving_armature(mesh_ob: bpy.types.Object) -> bpy.types.Object | None:
 
 
 def export_subject(
-    context: bpy.types.Context, mesh_ob: bpy.types.Object, arm_ob: bpy.types.Object, filepath: str,
+    context: bpy.types.Context,
+    mesh_ob: bpy.types.Object,
+    arm_ob: bpy.types.Object,
+    filepath: str,
     fmt: str = "",
 ) -> str:
     """Write the mesh skinned to ``arm_ob`` with ``arm_ob``'s action to ``filepath``; returns the format.
 
-    The mesh is parented to the armature (Blender's exporters write a skin for a mesh whose Armature
-    modifier names the armature; FBX also wants the parent link). The scene's frame range is what is
-    exported.
+    The mesh is parented to the armature while exporting (Blender's exporters write a skin for a mesh
+    whose Armature modifier names the armature; FBX also wants the parent link), then put back. The
+    scene's frame range is what is exported.
     """
     fmt = format_of(filepath, fmt)
     adapters.ensure_object_mode(context)
-    if mesh_ob.parent is not arm_ob:
-        world = mesh_ob.matrix_world.copy()
+    parent, world = mesh_ob.parent, mesh_ob.matrix_world.copy()
+    if parent is not arm_ob:
         mesh_ob.parent = arm_ob
         mesh_ob.matrix_world = world
+    try:
+        return _export(context, mesh_ob, arm_ob, filepath, fmt)
+    finally:
+        if parent is not arm_ob:  # the user's scene as it was
+            mesh_ob.parent = parent
+            mesh_ob.matrix_world = world
+
+
+def _export(
+    context: bpy.types.Context, mesh_ob: bpy.types.Object, arm_ob: bpy.types.Object, filepath: str, fmt: str
+) -> str:
     for ob in context.selected_objects:
         ob.select_set(False)
     for ob in (arm_ob, mesh_ob):
@@ -93,7 +107,9 @@ def export_subject(
     return fmt
 
 
-def build_scene(context: bpy.types.Context, out: str, subject: str) -> tuple[bpy.types.Object, bpy.types.Object]:
+def build_scene(
+    context: bpy.types.Context, out: str, subject: str
+) -> tuple[bpy.types.Object, bpy.types.Object]:
     """Empty the scene, load the subject and drive it by ``OUT/motion.bvh``; returns (mesh, armature)."""
     from ..subject import work as subject_work
     from . import work
@@ -106,8 +122,9 @@ def build_scene(context: bpy.types.Context, out: str, subject: str) -> tuple[bpy
     mesh_ob, rest_arm = subject_work.load_subject_folder(context, subject)
     subject_work.select_subject_mesh(context)
     arm_ob = work.load(context, motion, update_scene_fps=True, use_selected_mesh=True)
-    arm_ob.name = "Subject"  # the motion's armature replaces the rest rig
     bpy.data.objects.remove(rest_arm, do_unlink=True)
+    arm_ob.name = arm_ob.data.name = "SubjectRig"  # the motion's armature replaces the rest rig
+    mesh_ob.parent = arm_ob
     return mesh_ob, arm_ob
 
 
@@ -117,7 +134,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("out", help="a 'mocap track' output folder")
     parser.add_argument("file", help="the file to write (.fbx, .glb, .gltf)")
     parser.add_argument("--format", default="", choices=("", *FORMATS))
-    parser.add_argument("--subject", required=True, help="subject folder (mocap export: from OUT/report.json)")
+    parser.add_argument(
+        "--subject", required=True, help="subject folder (mocap export: from OUT/report.json)"
+    )
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
     try:
@@ -128,10 +147,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         log.error("%s", exc)
         return 2
     scene = bpy.context.scene
-    print(json.dumps({"file": os.path.abspath(args.file), "format": fmt, "bones": len(arm_ob.data.bones),
-                      "vertices": len(mesh_ob.data.vertices), "frames": scene.frame_end - scene.frame_start + 1,
-                      "fps": scene.render.fps / scene.render.fps_base,
-                      "textured": bool(mesh_ob.data.materials)}))
+    print(
+        json.dumps(
+            {
+                "file": os.path.abspath(args.file),
+                "format": fmt,
+                "bones": len(arm_ob.data.bones),
+                "vertices": len(mesh_ob.data.vertices),
+                "frames": scene.frame_end - scene.frame_start + 1,
+                "fps": scene.render.fps / scene.render.fps_base,
+                "textured": bool(mesh_ob.data.materials),
+            }
+        )
+    )
     return 0
 
 

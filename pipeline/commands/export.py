@@ -47,7 +47,9 @@ def subject_of_track_output(out: Path) -> Path:
 
 def export_job(out: Path, file: Path, fmt: str, subject: Path) -> BlenderJob:
     """The Blender job that writes ``file`` from the track output ``out`` and ``subject``."""
-    return BlenderJob(f"{fmt} export", JOB_MODULE, (str(out), str(file), "--format", fmt, "--subject", str(subject)))
+    return BlenderJob(
+        f"{fmt} export", JOB_MODULE, (str(out), str(file), "--format", fmt, "--subject", str(subject))
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -62,7 +64,9 @@ def run(args: argparse.Namespace) -> int:
     result = run_job(export_job(args.out.resolve(), args.file.resolve(), fmt, subject.resolve()),
                      blender=args.blender, timeout_s=args.timeout)  # fmt: skip
     summary = json.loads(result.stdout[-1]) if result.stdout and result.stdout[-1].startswith("{") else {}
-    print(f"{fmt} -> {args.file}: {summary.get('bones', '?')} bones, {summary.get('vertices', '?')} vertices, "
-          f"{summary.get('frames', '?')} frames at {summary.get('fps', '?')} fps, "
-          f"{'textured' if summary.get('textured') else 'untextured'} ({result.wall_s:.1f} s in Blender)")
+    print(
+        f"{fmt} -> {args.file}: {summary.get('bones', '?')} bones, {summary.get('vertices', '?')} vertices, "
+        f"{summary.get('frames', '?')} frames at {summary.get('fps', '?')} fps, "
+        f"{'textured' if summary.get('textured') else 'untextured'} ({result.wall_s:.1f} s in Blender)"
+    )
     return 0
