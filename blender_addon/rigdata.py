@@ -507,8 +507,9 @@ def full_mesh_texture(folder: str, size: int = FULL_TEXTURE_SIZE) -> str:
     """
     full = os.path.join(folder, FULL_TEXTURE)
     atlas = os.path.join(folder, "texture.png")
-    fresh = not os.path.isfile(atlas) or os.path.getmtime(full) >= os.path.getmtime(atlas)
-    if os.path.isfile(full) and fresh:
+    if os.path.isfile(full) and (
+        not os.path.isfile(atlas) or os.path.getmtime(full) >= os.path.getmtime(atlas)
+    ):
         return full
     from pipeline.texture.session import write_full_mesh_texture  # noqa: PLC0415
 
