@@ -8,9 +8,12 @@ Import / Export (BVH and ASF/AMC, also in File > Import / Export). Settings live
 
 from __future__ import annotations
 
-import bpy
+import logging
 
-from . import io_motion, jobs, preferences, properties, session, subject, track, ui
+import bpy
+from bpy.app.handlers import persistent
+
+from . import backend, io_motion, jobs, preferences, properties, session, subject, track, ui
 
 _MODULES = (preferences, properties, ui, jobs, session, subject, track, io_motion)
 
@@ -19,20 +22,28 @@ def _classes() -> list[type]:
     return [cls for mod in _MODULES for cls in mod.classes]
 
 
+@persistent
+def _on_load_pre(*_args) -> None:
+    """A file is being loaded: the job operators of the old one stop polling, so stop their jobs
+    (checkpoints stay for Resume) rather than leave them in the panel's list."""
+    if backend.cancel_all():
+        logging.getLogger(__name__).warning(
+            "Mocap: running jobs were cancelled because another file was loaded (Resume continues them)")
+
+
 def register() -> None:
     for cls in _classes():
         bpy.utils.register_class(cls)
     properties.register()
+    bpy.app.handlers.load_pre.append(_on_load_pre)
     bpy.types.TOPBAR_MT_file_import.append(io_motion.menu_import)
     bpy.types.TOPBAR_MT_file_export.append(io_motion.menu_export)
 
 
 def unregister() -> None:
-    from . import backend
-
-    for job in list(backend.JOBS.values()):
-        job.cancel()
-    backend.JOBS.clear()
+    backend.cancel_all()
+    if _on_load_pre in bpy.app.handlers.load_pre:
+        bpy.app.handlers.load_pre.remove(_on_load_pre)
     bpy.types.TOPBAR_MT_file_export.remove(io_motion.menu_export)
     bpy.types.TOPBAR_MT_file_import.remove(io_motion.menu_import)
     properties.unregister()

@@ -78,19 +78,30 @@ def pipeline_python(configured: str = "") -> str:
     )
 
 
-def run_worker(python: str, argv: Sequence[str], timeout: float | None = None) -> None:
-    """Run this add-on's :mod:`rigdata` worker (file conversions) in ``python``; raise on failure.
+WORKER_TIMEOUT_S = 300.0  # conversions and a texture take seconds; a hung worker must not hang Blender
+
+
+def run_worker(python: str, argv: Sequence[str], timeout: float | None = WORKER_TIMEOUT_S) -> str:
+    """Run this add-on's :mod:`rigdata` worker (file conversions) in ``python``; its stdout.
 
     The worker is ``rigdata.py`` run as a script by path, so it needs only numpy and the pipeline in
-    that interpreter; its one-line error (if any) becomes the :class:`BackendError` message.
+    that interpreter; its one-line error (if any) becomes the :class:`BackendError` message, and so
+    does running past ``timeout`` seconds (the worker is then killed).
     """
     script = os.path.join(os.path.dirname(os.path.abspath(__file__)), "rigdata.py")
-    proc = subprocess.run(
-        [python, script, *argv], capture_output=True, text=True, timeout=timeout, check=False
-    )
+    try:
+        proc = subprocess.run(
+            [python, script, *argv], capture_output=True, text=True, timeout=timeout, check=False
+        )
+    except subprocess.TimeoutExpired:
+        raise BackendError(f"pipeline worker {argv[0] if argv else ''} took over {timeout:g} s and was "
+                           f"stopped ({python})") from None
+    except OSError as exc:
+        raise BackendError(f"cannot run the Pipeline Python {python!r}: {exc}") from None
     if proc.returncode != 0:
         lines = [ln for ln in (proc.stderr or "").strip().splitlines() if ln.strip()]
         raise BackendError(lines[-1] if lines else f"pipeline worker failed with status {proc.returncode}")
+    return proc.stdout
 
 
 class PipelineJob:
@@ -197,3 +208,13 @@ class PipelineJob:
 
 # Jobs started from the UI, by kind ("init", "track"): one of each at a time.
 JOBS: dict[str, PipelineJob] = {}
+
+
+def cancel_all() -> int:
+    """Cancel every job and empty :data:`JOBS` (a file is being loaded, or the add-on unregistered:
+    the operators that would import their results are gone); returns how many were running."""
+    running = [job for job in JOBS.values() if job.poll() is None]
+    for job in list(JOBS.values()):
+        job.cancel()
+    JOBS.clear()
+    return len(running)

@@ -17,7 +17,7 @@ import time
 
 import bpy
 
-from . import backend, preferences
+from . import backend, polls, preferences
 
 POLL_SECONDS = 0.25
 
@@ -29,7 +29,16 @@ class JobOperator:
     kind = "job"
     _timer = None
 
+    @classmethod
+    def poll(cls, context: bpy.types.Context) -> bool:
+        return polls.editable_scene(cls, context) and polls.job_idle(cls, cls.kind) and cls.ready(context)
+
     # ---- to implement
+    @classmethod
+    def ready(cls, context: bpy.types.Context) -> bool:
+        """Whether the settings the job needs are filled in (``polls.refuse`` with a reason if not)."""
+        return True
+
     def job_argv(self, context: bpy.types.Context) -> list[str]:
         """The ``mocap`` command line (without ``mocap``); raise ``ValueError`` on bad settings."""
         raise NotImplementedError
@@ -147,7 +156,7 @@ class MOCAP_OT_cancel_job(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context: bpy.types.Context) -> bool:
-        return bool(backend.JOBS)
+        return bool(backend.JOBS) or polls.refuse(cls, "No Mocap job is running")
 
     def execute(self, context: bpy.types.Context) -> set[str]:
         job = backend.JOBS.get(self.kind)

@@ -16,6 +16,8 @@ from bpy.props import (
     StringProperty,
 )
 
+from . import choices
+
 
 def _reshape_live(self: bpy.types.PropertyGroup, context: bpy.types.Context) -> None:
     from .subject import live
@@ -113,17 +115,17 @@ class MOCAP_PG_track(bpy.types.PropertyGroup):
     )
     particles: IntProperty(name="Particles", min=1, max=100000, default=200)
     layers: IntProperty(name="Layers", min=1, max=100, default=10)
-    use_silhouette: BoolProperty(name="Silhouette", default=True)
-    use_colour: BoolProperty(name="Colour", default=False)
-    use_mi: BoolProperty(name="Mutual Information", default=False)
-    use_compressive: BoolProperty(name="Compressive", default=False)
+    likelihood: EnumProperty(
+        name="Likelihoods", description="Terms of the tracker's energy (mocap track --likelihood)",
+        items=choices.likelihood_items(), options={"ENUM_FLAG"}, default={choices.likelihoods()[0]},
+    )
     optimiser: EnumProperty(
-        name="Optimiser",
-        items=[
-            ("cma_annealing", "CMA-Annealing", "CMA-ES within annealing layers (thesis Alg. 9)"),
-            ("apf", "Annealed Particle Filter", "Annealed particle filter (thesis Alg. 5)"),
-        ],
-        default="cma_annealing",
+        name="Optimiser", description="Per-frame optimiser (mocap track --optimiser)",
+        items=choices.optimiser_items(), default=choices.optimisers()[0][0],
+    )
+    popsize: IntProperty(
+        name="Population", min=2, max=10000, default=40,
+        description="CMA-ES samples per generation (mocap track --popsize)",
     )
     frame_start: IntProperty(name="Start", description="First session frame", min=0, default=0)
     frame_end: IntProperty(
@@ -135,14 +137,10 @@ class MOCAP_PG_track(bpy.types.PropertyGroup):
     status: StringProperty(name="Status", options={"SKIP_SAVE"})
 
     def likelihoods(self) -> list[str]:
-        """The chosen likelihood names, as ``mocap track --likelihood`` spells them (joined by ``+``)."""
-        names = [
-            ("silhouette", self.use_silhouette),
-            ("colour", self.use_colour),
-            ("mi", self.use_mi),
-            ("compressive", self.use_compressive),
-        ]
-        return [n for n, on in names if on]
+        """The chosen likelihood names, as ``mocap track --likelihood`` spells them (joined by ``+``),
+        in the registry's order."""
+        chosen = set(self.likelihood)
+        return [n for n in choices.likelihoods() if n in chosen]
 
 
 class MOCAP_PG_io(bpy.types.PropertyGroup):

@@ -129,3 +129,101 @@ def test_subject_in_blender_wears_the_texture_where_it_was_painted(scene, subjec
     agree = (got == want)[far].mean()
     print(f"faces whose sampled colour is their region's: {100 * agree:.1f} % of {far.sum()}")
     assert agree > 0.95
+
+
+# ---------------------------------------- the Track panel offers what mocap track does
+
+
+def test_track_panel_choices_are_the_cli_registries(scene):
+    from blender_addon import choices
+    from pipeline.observe.likelihood import LIKELIHOODS
+    from pipeline.optimise import METHODS, TRACKER_METHODS
+
+    registry = tuple((n, METHODS[n].label, METHODS[n].description) for n in TRACKER_METHODS)
+    assert choices.FALLBACK_OPTIMISERS == registry  # the list used when pipeline is not importable
+    assert choices.FALLBACK_LIKELIHOODS == tuple(LIKELIHOODS)
+    t = scene.mocap.track
+    prop = t.bl_rna.properties
+    assert [i.identifier for i in prop["optimiser"].enum_items] == list(TRACKER_METHODS)
+    assert {i.identifier for i in prop["likelihood"].enum_items} == set(LIKELIHOODS)
+    assert t.optimiser == "cmaes" == TRACKER_METHODS[0]  # mocap track's default, and best
+
+
+def test_track_operator_argv_is_what_mocap_track_parses(scene, tmp_path):
+    """The panel's settings become a command line the CLI's own parser takes, CMA-ES and popsize too."""
+    import argparse
+    from types import SimpleNamespace
+
+    from blender_addon.track.operators import MOCAP_OT_track
+    from pipeline.commands import track as track_cmd
+
+    m = scene.mocap
+    (tmp_path / "session").mkdir()
+    (tmp_path / "subject").mkdir()
+    m.session.session_dir, m.subject.subject_dir = str(tmp_path / "session"), str(tmp_path / "subject")
+    m.track.out_dir = str(tmp_path / "out")
+    m.track.optimiser, m.track.popsize = "cmaes", 24
+    m.track.likelihood = {"silhouette", "ciede2000"}
+    op = SimpleNamespace(resume=False)
+    argv = MOCAP_OT_track.job_argv(op, bpy.context)
+    parser = argparse.ArgumentParser()
+    track_cmd.add_arguments(parser)
+    args = parser.parse_args(argv[1:])
+    assert (args.optimiser, args.popsize, args.likelihood) == ("cmaes", 24, "silhouette+ciede2000")
+    m.track.optimiser = "apf"
+    assert "--popsize" not in MOCAP_OT_track.job_argv(op, bpy.context)
+
+
+# ------------------------------------------------------------------ polls, poll messages, timeouts, reloads
+
+
+def test_every_operator_has_a_poll_and_greyed_buttons_say_why(scene):
+    from blender_addon import _classes
+
+    ops = [c for c in _classes() if issubclass(c, bpy.types.Operator)]
+    assert len(ops) >= 13
+    missing = [c.bl_idname for c in ops if "poll" not in {k for b in c.__mro__ for k in vars(b)}]
+    assert not missing, f"operators without poll: {missing}"
+    # greyed with a reason: Track with no folders chosen, Look Through with no camera, Cancel with no job
+    for op, words in ((bpy.ops.mocap.track, "session folder"), (bpy.ops.mocap.look_through, "camera"),
+                      (bpy.ops.mocap.cancel_job, "No Mocap job"), (bpy.ops.mocap.export_bvh, "armature"),
+                      (bpy.ops.mocap.export_subject, "armature")):
+        assert not op.poll()
+        with pytest.raises(RuntimeError, match=words):
+            op()
+
+
+def _sleeper(tmp_path):
+    """An executable standing in for a Pipeline Python that never finishes (a real process)."""
+    import stat
+
+    hang = tmp_path / "python"
+    hang.write_text("#!/bin/sh\nsleep 30\n")
+    hang.chmod(hang.stat().st_mode | stat.S_IEXEC)
+    return str(hang)
+
+
+def test_a_running_job_greys_its_button_and_a_file_load_ends_it(scene, tmp_path):
+    from blender_addon import backend
+
+    job = backend.PipelineJob(_sleeper(tmp_path), ["track"], str(tmp_path / "j.log"))
+    backend.JOBS["track"] = job
+    m = scene.mocap
+    m.session.session_dir = m.subject.subject_dir = m.track.out_dir = str(tmp_path)
+    assert not bpy.ops.mocap.track.poll()
+    with pytest.raises(RuntimeError, match="track job is running"):
+        bpy.ops.mocap.track()
+    bpy.ops.wm.read_homefile(use_empty=True)  # File > New: the old file's job operators are gone
+    assert not backend.JOBS and job.poll() is not None
+
+
+def test_worker_has_a_timeout(tmp_path):
+    """A Pipeline Python that hangs cannot hang Blender: the worker is stopped and reported."""
+    import inspect
+
+    from blender_addon import backend
+
+    default = inspect.signature(backend.run_worker).parameters["timeout"].default
+    assert isinstance(default, float) and 0 < default < 3600
+    with pytest.raises(backend.BackendError, match="took over"):
+        backend.run_worker(_sleeper(tmp_path), ["read-subject", "x", "y"], timeout=0.5)

@@ -6,7 +6,7 @@ import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 from bpy_extras.io_utils import ExportHelper, ImportHelper
 
-from .. import backend
+from .. import backend, polls
 
 ERRORS = (ValueError, OSError, backend.BackendError)
 
@@ -27,6 +27,10 @@ class _ImportMotion(ImportHelper):
         ("QUATERNION", "Quaternion", "Quaternion keys (no gimbal lock)"),
         ("XYZ", "Euler XYZ", ""), ("XZY", "Euler XZY", ""), ("YXZ", "Euler YXZ", ""),
         ("YZX", "Euler YZX", ""), ("ZXY", "Euler ZXY", ""), ("ZYX", "Euler ZYX", "")])
+
+    @classmethod
+    def poll(cls, context: bpy.types.Context) -> bool:
+        return polls.editable_scene(cls, context)
 
     def execute(self, context: bpy.types.Context) -> set[str]:
         from . import work
@@ -76,7 +80,7 @@ class _ExportMotion(ExportHelper):
     @classmethod
     def poll(cls, context: bpy.types.Context) -> bool:
         ob = context.view_layer.objects.active
-        return ob is not None and ob.type == "ARMATURE"
+        return (ob is not None and ob.type == "ARMATURE") or polls.refuse(cls, "Select an armature to export")
 
     def execute(self, context: bpy.types.Context) -> set[str]:
         from . import work

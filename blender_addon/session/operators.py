@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import bpy
 
-from .. import adapters, backend
+from .. import adapters, backend, polls
 
 ERRORS = (ValueError, OSError, backend.BackendError)
 
@@ -15,6 +15,13 @@ class MOCAP_OT_open_session(bpy.types.Operator):
     bl_idname = "mocap.open_session"
     bl_label = "Open Session"
     bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context: bpy.types.Context) -> bool:
+        if not polls.editable_scene(cls, context):
+            return False
+        st = context.scene.mocap.session
+        return polls.filled(cls, (st.session_dir or st.calibration_path, "session folder"))
 
     def execute(self, context: bpy.types.Context) -> set[str]:
         from . import work
@@ -37,6 +44,12 @@ class MOCAP_OT_look_through(bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     camera: bpy.props.StringProperty(name="Camera", description="Camera object (empty: the active one)")
+
+    @classmethod
+    def poll(cls, context: bpy.types.Context) -> bool:
+        if context.scene is None or not any(o.type == "CAMERA" for o in context.scene.objects):
+            return polls.refuse(cls, "No camera in the scene: Open Session first")
+        return True
 
     def execute(self, context: bpy.types.Context) -> set[str]:
         ob = bpy.data.objects.get(self.camera) if self.camera else context.view_layer.objects.active

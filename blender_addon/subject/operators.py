@@ -6,7 +6,7 @@ import os
 
 import bpy
 
-from .. import backend
+from .. import backend, polls
 from ..jobs import JobOperator
 
 ERRORS = (ValueError, OSError, ImportError, backend.BackendError)
@@ -46,6 +46,10 @@ class MOCAP_OT_load_shape_space(bpy.types.Operator):
     bl_idname = "mocap.load_shape_space"
     bl_label = "Load Shape Space"
 
+    @classmethod
+    def poll(cls, context: bpy.types.Context) -> bool:
+        return context.scene is not None and polls.job_idle(cls, "shape_space")
+
     def execute(self, context: bpy.types.Context) -> set[str]:
         from . import work
 
@@ -68,6 +72,12 @@ class MOCAP_OT_make_subject(bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     from_folder: bpy.props.BoolProperty(name="From Subject Folder", default=False)
+
+    @classmethod
+    def poll(cls, context: bpy.types.Context) -> bool:
+        # the fit writes the subject folder, a shape-space build the shape space
+        return polls.editable_scene(cls, context) and polls.job_idle(cls, "init") and polls.job_idle(
+            cls, "shape_space")
 
     def execute(self, context: bpy.types.Context) -> set[str]:
         from . import work
@@ -100,6 +110,12 @@ class MOCAP_OT_fit_subject(JobOperator, bpy.types.Operator):
     bl_idname = "mocap.fit_subject"
     bl_label = "Fit Automatically"
     kind = "init"
+
+    @classmethod
+    def ready(cls, context: bpy.types.Context) -> bool:
+        m = context.scene.mocap
+        return polls.filled(cls, (m.session.session_dir, "session folder (Session panel)"),
+                            (m.subject.subject_dir, "subject folder the fit writes to"))
 
     def job_settings(self, context: bpy.types.Context):
         return context.scene.mocap.subject

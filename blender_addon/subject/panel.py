@@ -38,9 +38,7 @@ class MOCAP_PT_subject(bpy.types.Panel):
         row = box.row(align=True)
         row.prop(st, "fit_particles")
         row.prop(st, "fit_layers")
-        sub = box.row()
-        sub.enabled = not st.running
-        sub.operator("mocap.fit_subject", icon="MOD_ARMATURE")
+        box.operator("mocap.fit_subject", icon="MOD_ARMATURE")  # its poll greys it and says why
         draw_job(box, st, "init")
 
 

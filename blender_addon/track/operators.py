@@ -6,6 +6,7 @@ import os
 
 import bpy
 
+from .. import polls
 from ..jobs import JobOperator
 
 
@@ -29,6 +30,14 @@ class MOCAP_OT_track(JobOperator, bpy.types.Operator):
     resume: bpy.props.BoolProperty(name="Resume", default=False,
                                    description="Continue a cancelled or killed run from its checkpoint")
 
+    @classmethod
+    def ready(cls, context: bpy.types.Context) -> bool:
+        m = context.scene.mocap
+        return polls.filled(cls, (m.session.session_dir, "session folder (Session panel)"),
+                            (m.subject.subject_dir, "subject folder (Subject panel)"),
+                            (m.track.out_dir, "output folder")) and (
+            bool(m.track.likelihood) or polls.refuse(cls, "Choose at least one likelihood"))
+
     def job_settings(self, context: bpy.types.Context):
         return context.scene.mocap.track
 
@@ -43,6 +52,8 @@ class MOCAP_OT_track(JobOperator, bpy.types.Operator):
         argv = ["track", session, "--subject", subject, "--out", out, "--particles", str(t.particles),
                 "--layers", str(t.layers), "--likelihood", "+".join(t.likelihoods()),
                 "--optimiser", t.optimiser]
+        if t.optimiser == "cmaes":
+            argv += ["--popsize", str(t.popsize)]
         if m.session.calibration_path:
             argv += ["--calibration", bpy.path.abspath(m.session.calibration_path)]
         if t.frame_start or t.frame_end:

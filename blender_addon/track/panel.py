@@ -23,18 +23,16 @@ class MOCAP_PT_track(bpy.types.Panel):
         row = layout.row(align=True)
         row.prop(t, "particles")
         row.prop(t, "layers")
+        if t.optimiser == "cmaes":
+            layout.prop(t, "popsize")
         col = layout.column(heading="Likelihoods", align=True)
-        col.prop(t, "use_silhouette")
-        col.prop(t, "use_colour")
-        col.prop(t, "use_mi")
-        col.prop(t, "use_compressive")
+        col.prop(t, "likelihood")
         row = layout.row(align=True)
         row.label(text="Frames")
         row.prop(t, "frame_start", text="")
         row.prop(t, "frame_end", text="")
         layout.prop(t, "overlay")
-        row = layout.row(align=True)
-        row.enabled = not t.running
+        row = layout.row(align=True)  # greyed by the operator's poll, which says why
         row.operator("mocap.track", icon="PLAY").resume = False
         row.operator("mocap.track", text="Resume", icon="FF").resume = True
         draw_job(layout, t, "track")
