@@ -122,9 +122,33 @@ def assemble_blend(session: str, subject: str | None, out: str, blend: str) -> l
     return warnings
 
 
+def missing_environment() -> str:
+    """One line saying how to run this script where the pipeline's packages are, or "" when they are.
+
+    A Blender binary runs its own Python, which has numpy (4.2+ builds) but not the pipeline's other
+    packages (OpenCV, numba, ...) and ignores ``PYTHONPATH`` unless started with
+    ``--python-use-system-env``.
+    """
+    import importlib.util
+
+    missing = [m for m in ("numpy", "cv2", "numba", "scipy") if importlib.util.find_spec(m) is None]
+    if not missing:
+        return ""
+    version = f"{sys.version_info.major}.{sys.version_info.minor}"
+    return (f"{PROG}: error: this Python ({sys.executable}, {version}) lacks {', '.join(missing)}: install "
+            f"the pipeline (pip install -e .) in a Python {version} environment and run "
+            f"PYTHONPATH=ENV/lib/python{version}/site-packages blender -b --python-use-system-env "
+            "--python-exit-code 2 -P scripts/track.py -- ..., or run 'mocap track' / "
+            "'python scripts/track.py' in that environment (see blender_addon/README.md)")
+
+
 def main(argv: list[str] | None = None) -> int:
     if argv is None:
         argv = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else sys.argv[1:]
+    problem = missing_environment()
+    if problem:
+        print(problem, file=sys.stderr)
+        return 2
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
     from pipeline.core.errors import MocapError
 

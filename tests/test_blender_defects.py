@@ -227,3 +227,23 @@ def test_worker_has_a_timeout(tmp_path):
     assert isinstance(default, float) and 0 < default < 3600
     with pytest.raises(backend.BackendError, match="took over"):
         backend.run_worker(_sleeper(tmp_path), ["read-subject", "x", "y"], timeout=0.5)
+
+
+# ------------------------------------------------------------------ scripts/track.py under a bare Python
+
+
+def test_track_script_without_numpy_says_how_to_set_up_blender(tmp_path):
+    """A Python without the pipeline's packages (``-S``: no site-packages, as a stock Blender's Python
+    has no OpenCV) gets one line saying what to do, and a non-zero status (a traceback and 0 before)."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "scripts" / "track.py"
+    proc = subprocess.run([sys.executable, "-S", str(script), str(tmp_path), "--subject", str(tmp_path),
+                           "--out", str(tmp_path / "out")], capture_output=True, text=True, timeout=60)
+    lines = [ln for ln in (proc.stderr + proc.stdout).splitlines() if ln.strip()]
+    assert proc.returncode == 2
+    assert len(lines) == 1, lines
+    assert "numpy" in lines[0] and "--python-exit-code" in lines[0] and "--python-use-system-env" in lines[0]
+    assert not (tmp_path / "out").exists()
