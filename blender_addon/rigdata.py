@@ -111,6 +111,22 @@ class RigArrays:
                          self.rest_rotations, self.positions * factor, self.rotations, self.fps,
                          self.source, dict(self.extra))
 
+    def rest_moved_to(self, root_head: np.ndarray, root_name: str | None = None) -> RigArrays:
+        """The same motion with the rest pose translated so the root's rest head is ``root_head``
+        (and the root renamed ``root_name``); the animated heads and rotations stay.
+
+        An ASF skeleton's rest has its ``root`` at the origin, while a mesh to drive was bound with
+        the hips at standing height: the armature's rest must be the mesh's, or the mesh moves by the
+        difference (issue #17: a subject floating 0.95 m up, its hips group bound to no bone).
+        """
+        shift = np.asarray(root_head, dtype=np.float64).reshape(3) - self.rest_heads[0]
+        names = list(self.names)
+        if root_name:
+            names[0] = root_name
+        return RigArrays(tuple(names), self.parents, self.rest_heads + shift, self.rest_tails + shift,
+                         self.rest_rotations, self.positions, self.rotations, self.fps, self.source,
+                         dict(self.extra))
+
     def save(self, path: str) -> None:
         """Write to ``path`` (.npz), atomically."""
         tmp = path + ".tmp.npz"
@@ -338,7 +354,8 @@ def motion_from_rig(rig: RigArrays, scale: float = 0.01, order: str = "ZXY"):
 
 
 def read_motion(
-    path: str, asf: str | None = None, units: str | None = None, fps: float | None = None
+    path: str, asf: str | None = None, units: str | None = None, fps: float | None = None,
+    default_fps: float | None = None,
 ) -> RigArrays:
     """Read a BVH or an AMC (+ ASF) file with the pipeline's readers and run its FK.
 
@@ -347,9 +364,11 @@ def read_motion(
     path : ``.bvh`` or ``.amc`` (its ``.asf`` is ``asf`` or the single one beside it).
     asf : skeleton file for an AMC.
     units : BVH length unit (``"cm"`` default, ``"m"``, ``"mm"``); ignored for ASF/AMC.
-    fps : frame rate of an AMC (which does not store one; default 120, CMU); ignored for BVH.
+    fps : frame rate of an AMC; None: the rate the file states (``# fps N``), else ``default_fps``,
+        else 120 (CMU); ignored for BVH.
     """
-    return rig_from_motion(_read_motion_file(path, asf, units, fps), source=os.path.abspath(path))
+    motion = _read_motion_file(path, asf, units, fps, default_fps)
+    return rig_from_motion(motion, source=os.path.abspath(path))
 
 
 def write_motion(rig: RigArrays, path: str, fmt: str | None = None) -> list[str]:
@@ -358,16 +377,22 @@ def write_motion(rig: RigArrays, path: str, fmt: str | None = None) -> list[str]
     return _write_motion_file(motion_from_rig(rig), path, fmt)
 
 
-def _read_motion_file(path: str, asf: str | None, units: str | None, fps: float | None = None):
+def _read_motion_file(path: str, asf: str | None, units: str | None, fps: float | None = None,
+                      default_fps: float | None = None):
     ext = os.path.splitext(path)[1].lower()
     if ext == ".bvh":
         from pipeline.io.bvh import read_bvh  # noqa: PLC0415
 
         return read_bvh(path, units=units or "cm")
     if ext == ".amc":
-        from pipeline.io.asf_amc import read_amc  # noqa: PLC0415
+        from pipeline.core.text import read_text  # noqa: PLC0415
+        from pipeline.io.asf_amc import read_amc, stated_frame_time  # noqa: PLC0415
 
-        return read_amc(path, asf or None, **({"frame_time": 1.0 / fps} if fps else {}))
+        if fps:
+            frame_time = 1.0 / fps
+        else:  # the rate the file states, else the caller's default (Blender: the scene's), else 120
+            frame_time = stated_frame_time(read_text(path)) or (1.0 / default_fps if default_fps else None)
+        return read_amc(path, asf or None, frame_time=frame_time)
     raise ValueError(f"{path}: unknown motion format {ext!r}; expected .bvh or .amc")
 
 
@@ -546,6 +571,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--asf")
     p.add_argument("--units")
     p.add_argument("--fps", type=float)
+    p.add_argument("--default-fps", type=float)
     p = sub.add_parser("write-motion")
     p.add_argument("inp")
     p.add_argument("out")
@@ -562,7 +588,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         if args.cmd == "read-motion":
-            read_motion(args.inp, asf=args.asf, units=args.units, fps=args.fps).save(args.out)
+            read_motion(args.inp, asf=args.asf, units=args.units, fps=args.fps,
+                        default_fps=args.default_fps).save(args.out)
         elif args.cmd == "write-motion":
             for name in write_motion(RigArrays.load(args.inp), args.out, fmt=args.format):
                 print(name)

@@ -350,3 +350,22 @@ def test_fuzz_readers_raise_only_input_errors(data):
             assert np.all(np.isfinite(m.values))
     except InputError:
         pass
+
+
+def test_amc_states_its_rate_and_the_reader_reads_it(tmp_path):
+    """Issue #17: our 30 fps AMC played at 120 fps. The writer states the rate (``# ... fps 30``, a comment
+    every reader skips), the reader takes it; other tools' ``:SAMPLES-PER-SECOND`` too; CMU: 120."""
+    from pipeline.io.asf_amc import stated_frame_time
+
+    golden = _module(GOLDEN / "make_golden.py", "make_golden")
+    m = to_asf_motion(golden.tiny_motion())
+    m = type(m)(m.skeleton, m.values, 1.0 / 30.0)
+    write_asf_amc(tmp_path / "t.asf", tmp_path / "t.amc", m)
+    assert (tmp_path / "t.amc").read_text().splitlines()[0].endswith(", fps 30")
+    assert read_amc(tmp_path / "t.amc", tmp_path / "t.asf").fps == pytest.approx(30.0)
+    assert read_amc(tmp_path / "t.amc", tmp_path / "t.asf", frame_time=0.01).fps == pytest.approx(100.0)
+    other = ":FULLY-SPECIFIED\n:SAMPLES-PER-SECOND 60\n:DEGREES\n1\n"
+    assert stated_frame_time(other) == pytest.approx(1 / 60)
+    assert stated_frame_time(":FULLY-SPECIFIED\n:DEGREES\n1\nroot 0 0 0\n# fps 30\n") is None  # header only
+    body = (tmp_path / "t.amc").read_text().replace(", fps 30\n", "\n")
+    assert parse_amc(body, m.skeleton).fps == pytest.approx(120.0)

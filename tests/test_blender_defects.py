@@ -247,3 +247,63 @@ def test_track_script_without_numpy_says_how_to_set_up_blender(tmp_path):
     assert len(lines) == 1, lines
     assert "numpy" in lines[0] and "--python-exit-code" in lines[0] and "--python-use-system-env" in lines[0]
     assert not (tmp_path / "out").exists()
+
+
+# ------------------------------------------------------------------ ASF/AMC drives the subject like BVH
+
+
+def _posed_subject(subject_dir, motion_path: str, frame: int) -> tuple[np.ndarray, list[str]]:
+    """Load the subject, import ``motion_path`` onto it; (evaluated vertices at ``frame``, reports)."""
+    from blender_addon.io_motion import work
+    from blender_addon.subject import work as subject_work
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    subject_work.load_subject_folder(bpy.context, str(subject_dir))
+    mesh = subject_work.select_subject_mesh(bpy.context)
+    reports: list[str] = []
+    work.load(bpy.context, motion_path, report=lambda level, msg: reports.append(msg))
+    bpy.context.scene.frame_set(frame)
+    ev = mesh.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    verts = np.array([v.co[:] for v in ev.to_mesh().vertices])
+    ev.to_mesh_clear()
+    return verts, reports
+
+
+def test_our_asf_amc_drives_the_subject_as_our_bvh_does(scene, subject_dir, tmp_path):
+    """Issue #17: the ASF root sat at the origin, not at the Hips, so the Hips group followed no bone
+    and the mesh floated ~0.95 m; and our 25 fps AMC came in at 120 fps."""
+    from pipeline.body.subject import load_subject
+    from pipeline.io.asf_amc import write_asf_amc
+    from pipeline.io.bvh import write_bvh
+    from pipeline.track.export import poses_to_motion
+
+    sk = load_subject(subject_dir).skeleton()
+    poses = np.random.default_rng(3).normal(0.0, 0.25, (4, sk.n_dofs))
+    poses[:, :3] = [0.2, 0.1, 0.0]
+    motion = poses_to_motion(poses, sk, fps=25.0)
+    write_bvh(tmp_path / "m.bvh", motion)
+    write_asf_amc(tmp_path / "m.asf", tmp_path / "m.amc", motion)
+    want, _ = _posed_subject(subject_dir, str(tmp_path / "m.bvh"), 3)
+    got, reports = _posed_subject(subject_dir, str(tmp_path / "m.amc"), 3)
+    bound = next(r for r in reports if "vertex groups follow" in r).split(":")[1].split()
+    assert bound[0] == bound[2], reports  # every vertex group follows a bone
+    assert bpy.context.scene.render.fps / bpy.context.scene.render.fps_base == pytest.approx(25.0)
+    err = np.linalg.norm(got - want, axis=1)
+    print(f"AMC vs BVH on the subject: vertices differ by max {1000 * err.max():.3f} mm")
+    assert err.max() < 1e-3
+
+
+def test_an_amc_without_a_rate_takes_the_scenes(scene, tmp_path):
+    from pipeline.io.asf_amc import write_asf_amc
+    from pipeline.io.motion import Joint, Motion, Skeleton
+
+    pos = ("Xposition", "Yposition", "Zposition")
+    rot = ("Zrotation", "Xrotation", "Yrotation")
+    sk = Skeleton([Joint("Hips", -1, [0, 90, 0], pos + rot), Joint("Head", 0, [0, 60, 0], rot,
+                                                                   end_site=[0, 20, 0])])
+    write_asf_amc(tmp_path / "m.asf", tmp_path / "m.amc", Motion(sk, np.zeros((5, 9)), 1 / 30))
+    text = (tmp_path / "m.amc").read_text().replace(", fps 30\n", "\n")  # as other tools write it
+    (tmp_path / "m.amc").write_text(text)
+    scene.render.fps, scene.render.fps_base = 24, 1.0
+    assert bpy.ops.mocap.import_amc(filepath=str(tmp_path / "m.amc")) == {"FINISHED"}
+    assert scene.render.fps == 24  # not CMU's 120

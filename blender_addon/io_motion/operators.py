@@ -66,8 +66,9 @@ class MOCAP_OT_import_amc(_ImportMotion, bpy.types.Operator):
     filename_ext = ".amc"
     filter_glob: StringProperty(default="*.amc", options={"HIDDEN"})
     asf: StringProperty(name="ASF", subtype="FILE_PATH", description="Skeleton (empty: the .asf beside it)")
-    fps: FloatProperty(name="Frame Rate", min=1.0, max=1000.0, default=120.0,
-                       description="Frames per second of the AMC (not stored in the file; CMU: 120)")
+    fps: FloatProperty(name="Frame Rate", min=0.0, max=1000.0, default=0.0,
+                       description="Frames per second of the AMC. 0: the rate the file states (our AMC "
+                       "files: a '# fps' line), else the scene's (CMU clips are 120)")
 
 
 class _ExportMotion(ExportHelper):

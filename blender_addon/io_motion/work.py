@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 
 import bpy
+import numpy as np
 
 from .. import adapters, backend, preferences, rigdata
 
@@ -18,16 +19,21 @@ from .. import adapters, backend, preferences, rigdata
 def read_rig(
     context: bpy.types.Context, filepath: str, asf: str = "", units: str = "", fps: float = 0.0
 ) -> rigdata.RigArrays:
-    """Read a motion file into arrays with the pipeline, in-process when importable."""
+    """Read a motion file into arrays with the pipeline, in-process when importable.
+
+    An AMC's rate is ``fps``, else the one it states (``# fps N``), else the scene's."""
     if not os.path.isfile(filepath):
         raise FileNotFoundError(f"{filepath}: no such file")
+    default_fps = adapters.scene_fps(context.scene)
     if backend.pipeline_in_process():
-        return rigdata.read_motion(filepath, asf=asf or None, units=units or None, fps=fps or None)
+        return rigdata.read_motion(filepath, asf=asf or None, units=units or None, fps=fps or None,
+                                   default_fps=default_fps)
     prefs = preferences.get_preferences(context)
     python = backend.pipeline_python(prefs.python_path if prefs else "")
     out = os.path.join(preferences.cache_folder(context, "motions"), "read.npz")
     argv = ["read-motion", filepath, out] + (["--asf", asf] if asf else [])
     argv += (["--units", units] if units else []) + (["--fps", str(fps)] if fps else [])
+    argv += ["--default-fps", repr(default_fps)]
     backend.run_worker(python, argv)
     return rigdata.RigArrays.load(out)
 
@@ -51,7 +57,8 @@ def load(
 
     Parameters
     ----------
-    fps : frame rate of an AMC (AMC files do not store one); ignored for BVH.
+    fps : frame rate of an AMC (0: the rate it states, ``# fps N`` as ours do, else the scene's);
+        ignored for BVH.
     file_frame_start, file_frame_end : the file's frames to import (0-based, end exclusive; 0 = all).
     frame_start : the scene frame of the first imported frame; the scene's range is set to the clip.
     rotation_mode : ``"QUATERNION"`` or a Blender Euler order (``"XYZ"`` ...) for the bone keys.
@@ -69,6 +76,8 @@ def load(
         rig = rig.sliced(file_frame_start, file_frame_end or None)
     if scale != 1.0:
         rig = rig.scaled(scale)
+    if mesh_ob is not None:
+        rig = rest_like_mesh(rig, mesh_ob)
     name = os.path.splitext(os.path.basename(filepath))[0]
     arm = adapters.build_armature(context, rig, name=name, frame_start=frame_start,
                                   update_scene_fps=update_scene_fps, rotation_mode=rotation_mode)
@@ -80,6 +89,28 @@ def load(
     if report is not None:
         report({"INFO"}, f"imported {rig.n_frames} frames of {len(rig.names)} joints at {rig.fps:g} fps")
     return arm
+
+
+def rest_like_mesh(rig: rigdata.RigArrays, mesh_ob: bpy.types.Object) -> rigdata.RigArrays:
+    """``rig`` with its rest root where the mesh's current armature has its root bone (the rest the
+    mesh was bound in), so the new armature moves the mesh from that rest; an ASF ``root`` also takes
+    that bone's name when the mesh has a vertex group of that name and none called ``root``."""
+    mod = next((m for m in mesh_ob.modifiers if m.type == "ARMATURE" and m.object is not None), None)
+    if mod is None:
+        return rig
+    roots = [b for b in mod.object.data.bones if b.parent is None]
+    if len(roots) != 1:
+        return rig
+    root = roots[0]
+    groups = {g.name for g in mesh_ob.vertex_groups}
+    rename = None
+    if rig.names[0] not in groups and root.name in groups and root.name not in rig.names:
+        rename = root.name
+    if rename is None and rig.names[0] != root.name:
+        return rig  # another skeleton: its own rest
+    mw = np.array(mod.object.matrix_world)
+    head = mw[:3, :3] @ np.array(root.head_local) + mw[:3, 3]
+    return rig.rest_moved_to(head, rename)
 
 
 def save(

@@ -197,12 +197,16 @@ def load_subject_folder(context: bpy.types.Context, folder: str,
 
 def subject_texture(context: bpy.types.Context, folder: str) -> str:
     """The subject's texture on the full mesh's UVs (``texture_full.png``, made from the proxy-atlas
-    ``texture.png`` when needed, :func:`..rigdata.full_mesh_texture`); "" when there is none."""
+    ``texture.png`` when needed, :func:`..rigdata.full_mesh_texture`); "" when there is none. A folder
+    without a proxy has no proxy atlas: its ``texture.png`` is taken as on the mesh's UVs."""
     from .. import backend, preferences, rigdata
 
-    if not os.path.isfile(os.path.join(folder, "texture.png")):
+    atlas = os.path.join(folder, "texture.png")
+    if not os.path.isfile(atlas):
         full = os.path.join(folder, rigdata.FULL_TEXTURE)
         return full if os.path.isfile(full) else ""
+    if not os.path.isfile(os.path.join(folder, "proxy.npz")):
+        return atlas  # no proxy, so no proxy atlas: the texture is on the mesh's own UVs
     if backend.pipeline_in_process():
         return rigdata.full_mesh_texture(folder)
     prefs = preferences.get_preferences(context)

@@ -32,10 +32,8 @@ class MOCAP_OT_track(JobOperator, bpy.types.Operator):
 
     @classmethod
     def ready(cls, context: bpy.types.Context) -> bool:
-        m = context.scene.mocap
-        return polls.filled(cls, (m.session.session_dir, "session folder (Session panel)"),
-                            (m.subject.subject_dir, "subject folder (Subject panel)"),
-                            (m.track.out_dir, "output folder")) and (
+        m = context.scene.mocap  # the subject and output folders are checked (and named) by job_argv
+        return polls.filled(cls, (m.session.session_dir, "session folder (Session panel)")) and (
             bool(m.track.likelihood) or polls.refuse(cls, "Choose at least one likelihood"))
 
     def job_settings(self, context: bpy.types.Context):

@@ -1,7 +1,8 @@
 """``mocap convert IN OUT``: motion files between BVH, ASF/AMC and joints.csv (DESIGN.md sections 3, 7, 8).
 
 - IN: ``.bvh`` (length unit ``--scale``, default cm), ``.amc`` (with ``--asf PATH``, default the single
-  ``.asf`` beside it; ``--fps``, default 120 as CMU), or ``.asf`` alone (its rest pose, one frame).
+  ``.asf`` beside it; ``--fps``, default the rate it states (``# ... fps N``), else 120 as CMU), or
+  ``.asf`` alone (its rest pose, one frame).
 - OUT: ``.bvh`` (``--out-scale``, default cm; rotation channels ``--order``, default ZXY, ``keep`` keeps
   the input's), ``.asf`` or ``.amc`` (both ``OUT.asf`` and ``OUT.amc`` are written), or ``.csv``
   (``joints.csv``: ``frame,joint,x,y,z``, the FK of the input in metres, world frame Z up).
@@ -51,7 +52,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--order", default="ZXY", help="rotation channel order of a BVH output, e.g. ZXY (default) or 'keep'"
     )
-    parser.add_argument("--fps", type=float, default=None, help="frame rate of an .amc input (default 120)")
+    parser.add_argument(
+        "--fps", type=float, default=None,
+        help="frame rate of an .amc input (default: the rate it states, '# fps N', else 120)",
+    )  # fmt: skip
     parser.add_argument("--frames", metavar="A:B", help="keep frames A..B-1 (0-based)")
 
 
@@ -70,12 +74,12 @@ def load_motion(
         return read_bvh(path, units=scale or "cm")
     if fps is not None and not (np.isfinite(fps) and fps > 0):
         raise InputError(f"must be a positive number, got {fps}", field="--fps")
-    frame_time = DEFAULT_FRAME_TIME if fps is None else 1.0 / fps
+    frame_time = None if fps is None else 1.0 / fps  # None: the rate the AMC states, else 120
     if ext == ".amc":
         return read_amc(path, asf, frame_time=frame_time, scale=scale)
     if ext == ".asf":
         skel = read_asf(path, scale=scale)
-        return Motion(skel, np.zeros((1, skel.num_channels)), frame_time)
+        return Motion(skel, np.zeros((1, skel.num_channels)), frame_time or DEFAULT_FRAME_TIME)
     if ext == ".csv":
         raise InputError(
             "joints.csv holds positions only; converting it to a motion needs inverse kinematics, "

@@ -58,7 +58,14 @@ from pipeline.io.motion import (
 log = logging.getLogger(__name__)
 
 INCH = 0.0254
-DEFAULT_FRAME_TIME = 1.0 / 120.0  # CMU AMC files are 120 fps; AMC does not store a rate
+DEFAULT_FRAME_TIME = 1.0 / 120.0  # CMU AMC files are 120 fps; AMC has no field for the rate
+# The rate where our writer puts it and the reader looks: a header comment ending 'fps N' (every AMC
+# reader skips comments, so no other tool breaks on it), or a ':SAMPLES-PER-SECOND N' / ':FRAME-RATE N'
+# header keyword.
+_RATE = re.compile(
+    r"^(?:#.*\bfps\s*[:=]?|:SAMPLES-PER-SECOND|:FRAME-RATE)\s*([0-9]*\.?[0-9]+(?:[eE][-+]?\d+)?)\s*$",
+    re.IGNORECASE,
+)
 
 _DOF_TO_CHANNEL = {
     "rx": "Xrotation",
@@ -502,6 +509,21 @@ def _amc_body(text: str, path: str | None) -> tuple[list[str], int, bool | None]
     return lines[i:], i + 1, radians
 
 
+def stated_frame_time(text: str) -> float | None:
+    """Seconds per frame that an AMC's header states (``# fps 30``, ``:SAMPLES-PER-SECOND 30``), or None.
+
+    Only the header (the lines before the first frame number) is read.
+    """
+    for raw in text.split("\n"):
+        s = raw.strip()
+        if s and not (s.startswith("#") or s.startswith(":")):
+            break
+        m = _RATE.match(s)
+        if m and float(m.group(1)) > 0:
+            return 1.0 / float(m.group(1))
+    return None
+
+
 def _angle_factor(skeleton: Skeleton, radians: bool | None) -> float:
     if radians is None:
         radians = skeleton.meta.get("angle", "deg") == "rad"
@@ -518,9 +540,11 @@ def parse_amc_reference(
     *,
     path: str | os.PathLike | None = None,
     asf_path: str | os.PathLike | None = None,
-    frame_time: float = DEFAULT_FRAME_TIME,
+    frame_time: float | None = None,
 ) -> Motion:
     """Line-by-line AMC reader: accepts bones in any order per frame; names file and line on errors."""
+    if frame_time is None:
+        frame_time = stated_frame_time(text) or DEFAULT_FRAME_TIME
     spath = None if path is None else os.fspath(path)
     layout = _amc_layout(skeleton)
     lines, first, radians = _amc_body(text, spath)
@@ -602,7 +626,7 @@ def parse_amc(
     *,
     path: str | os.PathLike | None = None,
     asf_path: str | os.PathLike | None = None,
-    frame_time: float = DEFAULT_FRAME_TIME,
+    frame_time: float | None = None,
 ) -> Motion:
     """Parse AMC text against its ASF skeleton (fast path when every frame has the same layout).
 
@@ -611,12 +635,15 @@ def parse_amc(
     text : the whole AMC file.
     skeleton : from :func:`read_asf` (or any skeleton whose joints with channels are the AMC's bones).
     path, asf_path : used in error messages.
-    frame_time : seconds per frame (AMC does not store it; CMU is 120 fps).
+    frame_time : seconds per frame; None: the rate the header states (:func:`stated_frame_time`), else
+        1/120 s (CMU).
 
     Raises
     ------
     InputError naming the file, line and what was expected (e.g. a bone the ASF lacks).
     """
+    if frame_time is None:
+        frame_time = stated_frame_time(text) or DEFAULT_FRAME_TIME
     layout = _amc_layout(skeleton)
     lines, first, radians = _amc_body(text, None if path is None else os.fspath(path))
     motion = _parse_amc_fast(lines, skeleton, layout)
@@ -680,7 +707,7 @@ def read_amc(
     path: str | os.PathLike,
     asf: str | os.PathLike | Skeleton | None = None,
     *,
-    frame_time: float = DEFAULT_FRAME_TIME,
+    frame_time: float | None = None,
     scale: str | float | None = None,
 ) -> Motion:
     """Read an AMC file with its ASF.
@@ -689,7 +716,7 @@ def read_amc(
     ----------
     path : the AMC file.
     asf : the ASF file or an already read skeleton; default the single ``.asf`` beside the AMC.
-    frame_time : seconds per frame (default 1/120 s, CMU).
+    frame_time : seconds per frame (default: the rate the file states, else 1/120 s, CMU).
     scale : override the ASF's metres per unit.
     """
     asf_path = None
@@ -960,7 +987,9 @@ def format_amc(motion: Motion, *, units: str | float | None = None) -> str:
     order = np.concatenate([np.arange(sl.start, sl.stop) for _, sl in pieces]) if pieces else np.zeros(0, int)
     vals = values[:, order].tolist()
     body = "\n".join(fmt % (f + 1, *row) for f, row in enumerate(vals))
-    head = "# AMC written by mocap-pipeline (pipeline.io.asf_amc)\n:FULLY-SPECIFIED\n" + (
+    head = f"# AMC written by mocap-pipeline (pipeline.io.asf_amc), fps {motion.fps:.10g}\n" + (
+        ":FULLY-SPECIFIED\n"
+    ) + (
         ":RADIANS\n" if rad else ":DEGREES\n"
     )
     return head + body + ("\n" if body else "")
