@@ -20,6 +20,7 @@ Conventions
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 from collections.abc import Sequence
@@ -510,13 +511,46 @@ def read_subject(folder: str) -> dict[str, np.ndarray]:
     (V, J)."""
     from pipeline.body.subject import load_subject  # noqa: PLC0415
 
-    subject = load_subject(folder)
+    return subject_arrays(load_subject(folder))
+
+
+def subject_arrays(subject) -> dict[str, np.ndarray]:
+    """A :class:`pipeline.body.subject.Subject` as the arrays of :func:`read_subject`."""
     sk = subject.skeleton()
     return {"vertices": np.asarray(subject.vertices, dtype=np.float64), "faces": np.asarray(subject.faces),
             "uvs": np.asarray(subject.uvs), "face_uvs": np.asarray(subject.face_uvs),
             "joint_names": np.array(sk.joint_names, dtype=str), "parents": np.asarray(sk.parents),
             "positions": np.asarray(sk.rest_positions, dtype=np.float64),
             "weights": np.asarray(subject.skin_weights_for(sk), dtype=np.float64)}
+
+
+def space_subject(space, features: dict[str, float]) -> dict[str, np.ndarray]:
+    """The subject of ``features`` from a shape space (a ``ShapeSpace`` or its path), as the arrays of
+    :func:`read_subject`: the body ``p = M f`` (eq. 4.3.2.1, features clipped to the population's
+    ranges, no measured-residual correction, so the sliders answer at once) rigged with the tracking
+    skeleton, so a tracked ``motion.bvh`` drives every bone (issue #17: the 31-bone ``cmu_mb`` rig left
+    ten bones at rest)."""
+    from pipeline.body import shape_space as ss  # noqa: PLC0415
+    from pipeline.body.subject import feature_ranges, make_subject  # noqa: PLC0415
+
+    if isinstance(space, (str, os.PathLike)):
+        space = ss.load(space or ss.default_path())
+    ranges = feature_ranges(space)
+    clipped = {k: float(np.clip(v, *ranges[k])) if k in ranges else float(v) for k, v in features.items()}
+    return subject_arrays(make_subject(space, clipped, iterations=0))
+
+
+def describe_space(space) -> str:
+    """One line: components, variance explained and the features' ranges of a shape space (or path)."""
+    from pipeline.body import shape_space as ss  # noqa: PLC0415
+
+    if isinstance(space, (str, os.PathLike)):
+        space = ss.load(space or ss.default_path())
+    ranges = ", ".join(f"{n} {lo:.3g}..{hi:.3g}" for n, lo, hi in
+                       zip(ss.FEATURES, space.feature_low, space.feature_high, strict=True))
+    share = space.info.get("variance_explained")
+    explained = f" ({100 * share:.1f} % of the variance)" if share is not None else ""
+    return f"{space.n_components} components{explained}; {ranges}"
 
 
 FULL_TEXTURE = "texture_full.png"  # SUBJECT/texture.png (proxy atlas) on the full mesh's MakeHuman UVs
@@ -558,7 +592,8 @@ def load_arrays(path: str) -> dict[str, np.ndarray]:
 def main(argv: Sequence[str] | None = None) -> int:
     """``python rigdata.py read-motion IN OUT.npz [--asf A] [--units U]`` /
     ``write-motion IN.npz OUT [--format bvh|amc]`` / ``read-cameras IN OUT.npz`` /
-    ``read-subject SUBJECT OUT.npz`` / ``full-texture SUBJECT [--size N]``.
+    ``read-subject SUBJECT OUT.npz`` / ``space-subject SPACE OUT.npz --features JSON`` /
+    ``describe-space SPACE`` / ``full-texture SUBJECT [--size N]``.
 
     Used by the add-on when the pipeline is installed in another Python (preferences' Pipeline
     Python). Errors print one line on stderr and exit 2.
@@ -582,6 +617,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     p = sub.add_parser("read-subject")
     p.add_argument("inp")
     p.add_argument("out")
+    p = sub.add_parser("space-subject")
+    p.add_argument("inp")
+    p.add_argument("out")
+    p.add_argument("--features", default="{}", help="JSON object of features")
+    p = sub.add_parser("describe-space")
+    p.add_argument("inp")
     p = sub.add_parser("full-texture")
     p.add_argument("inp")
     p.add_argument("--size", type=int, default=FULL_TEXTURE_SIZE)
@@ -595,6 +636,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                 print(name)
         elif args.cmd == "read-subject":
             save_arrays(args.out, read_subject(args.inp))
+        elif args.cmd == "space-subject":
+            save_arrays(args.out, space_subject(args.inp, json.loads(args.features)))
+        elif args.cmd == "describe-space":
+            print(describe_space(args.inp))
         elif args.cmd == "full-texture":
             print(full_mesh_texture(args.inp, args.size))
         else:

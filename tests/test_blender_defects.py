@@ -307,3 +307,83 @@ def test_an_amc_without_a_rate_takes_the_scenes(scene, tmp_path):
     scene.render.fps, scene.render.fps_base = 24, 1.0
     assert bpy.ops.mocap.import_amc(filepath=str(tmp_path / "m.amc")) == {"FINISHED"}
     assert scene.render.fps == 24  # not CMU's 120
+
+
+# ------------------------------------------------------------------ subjects from the shape space
+
+
+def _space_path(mocap_assets):
+    from pipeline.body import shape_space as ss
+
+    return str(mocap_assets.parent / f"shape_space_grid2_v{ss.FORMAT_VERSION}.npz")
+
+
+def test_shape_space_subject_follows_every_bone_of_a_tracked_bvh(scene, small_shape_space, mocap_assets,
+                                                                 tmp_path):
+    """Issue #17: Make Subject gave the 31-bone cmu_mb rig; motion.bvh drives 21, the rest stayed at
+    rest (a spike from the left hand). Now the rig is the tracking skeleton: every group follows."""
+    from blender_addon.subject import work
+    from pipeline.body.subject import make_subject
+    from pipeline.io.bvh import write_bvh
+    from pipeline.track.export import poses_to_motion
+
+    st = scene.mocap.subject
+    st.shape_space_path = _space_path(mocap_assets)
+    st.height = 1.75
+    assert bpy.ops.mocap.make_subject() == {"FINISHED"}
+    mesh, arm = work.subject_objects(bpy.context)
+    sk = make_subject(small_shape_space, work.features_of(st), iterations=0).skeleton()
+    poses = np.random.default_rng(8).normal(0.0, 0.3, (3, sk.n_dofs))
+    write_bvh(tmp_path / "motion.bvh", poses_to_motion(poses, sk, fps=30.0))
+    work.select_subject_mesh(bpy.context)
+    reports: list[str] = []
+    from blender_addon.io_motion import work as io_work
+
+    moved = io_work.load(bpy.context, str(tmp_path / "motion.bvh"), report=lambda lv, m: reports.append(m))
+    assert {b.name for b in arm.data.bones} <= {b.name for b in moved.data.bones}
+    bound = next(r for r in reports if "vertex groups follow" in r).split(":")[1].split()
+    assert bound[0] == bound[2], reports
+    # no spike: every posed vertex stays near the posed skeleton
+    bpy.context.scene.frame_set(2)
+    ev = mesh.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    posed = np.array([v.co[:] for v in ev.to_mesh().vertices])
+    ev.to_mesh_clear()
+    heads = np.array([moved.matrix_world @ b.head for b in moved.pose.bones])
+    tails = np.array([moved.matrix_world @ b.tail for b in moved.pose.bones])
+    t = np.clip(np.einsum("vbk,bk->vb", posed[:, None] - heads[None], tails - heads)
+                / np.maximum(np.einsum("bk,bk->b", tails - heads, tails - heads), 1e-12), 0, 1)
+    near = np.linalg.norm(posed[:, None] - (heads + t[..., None] * (tails - heads)), axis=-1).min(axis=1)
+    assert near.max() < 0.25, f"a vertex {near.max():.2f} m from every bone"
+
+
+def test_subject_operators_work_through_the_pipeline_python(scene, small_shape_space, mocap_assets,
+                                                           monkeypatch):
+    """Blender's own Python without the pipeline: Load Shape Space, Make Subject and the live sliders
+    go through the Pipeline Python preference's worker, as Track does (a real subprocess)."""
+    import sys
+    from types import SimpleNamespace
+
+    from blender_addon import backend, preferences
+    from blender_addon.subject import work
+
+    st = scene.mocap.subject
+    st.shape_space_path = _space_path(mocap_assets)
+    st.height = 1.70
+    assert bpy.ops.mocap.make_subject() == {"FINISHED"}
+    direct = np.array([v.co[:] for v in work.subject_objects(bpy.context)[0].data.vertices])
+    work.remove_subject(bpy.context)
+    # now as in a Blender whose Python cannot import the pipeline
+    monkeypatch.setattr(backend, "pipeline_in_process", lambda: False)
+    for name in ("pipeline.body.shape_space", "pipeline.body.subject", "pipeline.body"):
+        monkeypatch.setitem(sys.modules, name, None)  # import pipeline.body... raises ImportError
+    monkeypatch.setattr(preferences, "get_preferences",
+                        lambda context=None: SimpleNamespace(python_path=sys.executable, cache_dir=""))
+    assert bpy.ops.mocap.load_shape_space() == {"FINISHED"}
+    assert bpy.ops.mocap.make_subject() == {"FINISHED"}
+    mesh, _ = work.subject_objects(bpy.context)
+    got = np.array([v.co[:] for v in mesh.data.vertices])
+    assert np.abs(got - direct).max() < 1e-5
+    st.live = True
+    st.height = 1.85  # the slider reshapes through the worker
+    taller = np.array([v.co[:] for v in mesh.data.vertices])
+    assert np.ptp(taller[:, 2]) > np.ptp(got[:, 2]) + 0.05

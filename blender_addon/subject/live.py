@@ -18,8 +18,9 @@ def on_feature_changed(settings, context: bpy.types.Context) -> None:
     mesh, _ = work.subject_objects(context)
     if mesh is None:
         return
+    from .. import backend
+
     try:
-        space = work.load_space(settings.shape_space_path)
-        work.reshape(context, space, work.features_of(settings))
-    except (ValueError, OSError, ImportError) as exc:  # an update callback cannot report
+        work.reshape(context, settings.shape_space_path, work.features_of(settings))
+    except (ValueError, OSError, ImportError, backend.BackendError) as exc:  # a callback cannot report
         log.warning("cannot reshape the subject: %s", exc)

@@ -55,12 +55,11 @@ class MOCAP_OT_load_shape_space(bpy.types.Operator):
 
         st = context.scene.mocap.subject
         try:
-            work.forget_space(st.shape_space_path)
-            space = work.load_space(st.shape_space_path)
+            text = work.describe(context, st.shape_space_path)
         except ERRORS as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
-        self.report({"INFO"}, work.describe_space(space))
+        self.report({"INFO"}, text)
         return {"FINISHED"}
 
 
@@ -94,10 +93,9 @@ class MOCAP_OT_make_subject(bpy.types.Operator):
                 work.remove_subject(context)
                 work.load_subject_folder(context, st.subject_dir)
             else:
-                space = work.load_space(st.shape_space_path)
                 mesh, arm = work.subject_objects(context)
-                if mesh is None or not work.reshape(context, space, work.features_of(st)):
-                    work.build_subject(context, space, work.features_of(st))
+                if mesh is None or not work.reshape(context, st.shape_space_path, work.features_of(st)):
+                    work.build_subject(context, st.shape_space_path, work.features_of(st))
         except ERRORS as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}

@@ -1,10 +1,12 @@
 """The subject body in Blender: a rigged, skinned mesh from the shape space, reshaped by features.
 
 The shape space (``shape_space.npz``, :mod:`pipeline.body.shape_space`) gives the vertices of a body
-from the features ``(height, weight, muscle, gender, shape)`` (eq. 4.3.2.1, ``p = M f``) and the bone
-ends of the ``cmu_mb`` rig from those vertices (joint helper means). Here they become a mesh (body
-proper, quads, MakeHuman UVs) with one vertex group per skin bone, deformed by an armature whose
-bones sit on the subject's joint centres. Reshaping moves both the vertices and the rest bones.
+from the features ``(height, weight, muscle, gender, shape)`` (eq. 4.3.2.1, ``p = M f``) and its joint
+centres (joint helper means). Here they become a mesh (body proper, quads, MakeHuman UVs) with one
+vertex group per bone of the tracking skeleton (the joints of a tracked ``motion.bvh``), deformed by an
+armature whose bones sit on the subject's joints. Reshaping moves both the vertices and the rest
+bones. The arrays come from the pipeline in-process when it imports inside Blender, else from the
+preferences' Pipeline Python (:mod:`..rigdata`'s worker).
 
 A subject folder (``subject.json`` with ``features``) is loaded the same way with its features.
 """
@@ -40,13 +42,45 @@ def forget_space(path: str = "") -> None:
 
 def describe_space(space) -> str:
     """One line: components, variance explained and the features' ranges of a shape space."""
-    from pipeline.body.shape_space import FEATURES
+    from .. import rigdata
 
-    ranges = ", ".join(f"{n} {lo:.3g}..{hi:.3g}" for n, lo, hi in
-                       zip(FEATURES, space.feature_low, space.feature_high, strict=True))
-    share = space.info.get("variance_explained")
-    explained = f" ({100 * share:.1f} % of the variance)" if share is not None else ""
-    return f"{space.n_components} components{explained}; {ranges}"
+    return rigdata.describe_space(space)
+
+
+def _worker_python(context: bpy.types.Context) -> str:
+    from .. import backend, preferences
+
+    prefs = preferences.get_preferences(context)
+    return backend.pipeline_python(prefs.python_path if prefs else "")
+
+
+def describe(context: bpy.types.Context, path: str = "") -> str:
+    """:func:`describe_space` of the shape space at ``path``, in-process or by the Pipeline Python."""
+    from .. import backend
+
+    if backend.pipeline_in_process():
+        forget_space(path)
+        return describe_space(load_space(path))
+    return backend.run_worker(_worker_python(context), ["describe-space", _space_path(path)]).strip()
+
+
+def _space_path(path: str) -> str:
+    """``path`` made absolute; "" stays "" (the worker then takes the pipeline's default)."""
+    return bpy.path.abspath(path) if path else ""
+
+
+def subject_body(context: bpy.types.Context, path: str, features: dict[str, float]) -> dict[str, np.ndarray]:
+    """The subject of ``features`` from the shape space at ``path`` as rig arrays
+    (:func:`..rigdata.space_subject`), in-process when the pipeline imports here, else computed by
+    the preferences' Pipeline Python (as the Track operator's jobs are)."""
+    from .. import backend, preferences, rigdata
+
+    if backend.pipeline_in_process():
+        return rigdata.space_subject(load_space(path), features)
+    out = os.path.join(preferences.cache_folder(context, "subjects"), "space_subject.npz")
+    backend.run_worker(_worker_python(context), ["space-subject", _space_path(path), out,
+                                                 "--features", json.dumps(features)])
+    return rigdata.load_arrays(out)
 
 
 def features_of(settings) -> dict[str, float]:
@@ -157,14 +191,21 @@ def build_rigged_mesh(
     return mesh_ob, arm_ob
 
 
-def build_subject(context: bpy.types.Context, space, features: dict[str, float],
+def build_subject(context: bpy.types.Context, path: str, features: dict[str, float],
                   name: str = "Subject") -> tuple[bpy.types.Object, bpy.types.Object]:
-    """A new rigged subject from the shape space: cmu_mb bones on the joint centres, MakeHuman weights."""
-    verts, heads, tails = body_from_features(space, features)
-    nb = space.n_body_vertices
-    return build_rigged_mesh(context, name, verts[:nb], space.faces, space.joints.bone_names,
-                             space.joints.parents, heads, tails, space.skin_weights, rolls=space.joints.rolls,
-                             uvs=space.uvs, face_uvs=space.face_uvs)
+    """A new rigged subject from the shape space at ``path``: the tracking skeleton's bones on its
+    joints, its skin weights (every bone of a tracked ``motion.bvh`` has one)."""
+    return _build_from_arrays(context, subject_body(context, path, features), name)
+
+
+def _build_from_arrays(context: bpy.types.Context, arrays: dict[str, np.ndarray],
+                       name: str) -> tuple[bpy.types.Object, bpy.types.Object]:
+    from .. import rigdata
+
+    names, parents, heads, tails, weights = rigdata.tracking_bones(
+        [str(n) for n in arrays["joint_names"]], arrays["parents"], arrays["positions"], arrays["weights"])
+    return build_rigged_mesh(context, name, arrays["vertices"], arrays["faces"], names, parents,
+                             heads, tails, weights, uvs=arrays["uvs"], face_uvs=arrays["face_uvs"])
 
 
 def load_subject_folder(context: bpy.types.Context, folder: str,
@@ -185,10 +226,7 @@ def load_subject_folder(context: bpy.types.Context, folder: str,
         out = os.path.join(preferences.cache_folder(context, "subjects"), "subject.npz")
         backend.run_worker(python, ["read-subject", folder, out])
         arrays = rigdata.load_arrays(out)
-    names, parents, heads, tails, weights = rigdata.tracking_bones(
-        [str(n) for n in arrays["joint_names"]], arrays["parents"], arrays["positions"], arrays["weights"])
-    mesh_ob, arm_ob = build_rigged_mesh(context, name, arrays["vertices"], arrays["faces"], names, parents,
-                                        heads, tails, weights, uvs=arrays["uvs"], face_uvs=arrays["face_uvs"])
+    mesh_ob, arm_ob = _build_from_arrays(context, arrays, name)
     texture = subject_texture(context, folder)
     if texture:
         mesh_ob.data.materials.append(textured_material(name + "Skin", texture))
@@ -228,19 +266,28 @@ def textured_material(name: str, image_path: str) -> bpy.types.Material:
     return mat
 
 
-def reshape(context: bpy.types.Context, space, features: dict[str, float]) -> bool:
-    """Move the subject mesh's vertices (and its rest bones) to the body of ``features``."""
+def reshape(context: bpy.types.Context, path: str, features: dict[str, float]) -> bool:
+    """Move the subject mesh's vertices (and its rest bones) to the body of ``features`` from the
+    shape space at ``path``; False when the scene's subject is not a body of that space."""
+    from .. import rigdata
+
     mesh_ob, arm_ob = subject_objects(context)
-    if mesh_ob is None or len(mesh_ob.data.vertices) != space.n_body_vertices:
+    if mesh_ob is None:
         return False
-    verts, heads, tails = body_from_features(space, features)
-    mesh_ob.data.vertices.foreach_set("co", verts[: space.n_body_vertices].astype(np.float32).ravel())
+    arrays = subject_body(context, path, features)
+    verts = np.asarray(arrays["vertices"])
+    if len(mesh_ob.data.vertices) != len(verts):
+        return False
+    mesh_ob.data.vertices.foreach_set("co", verts.astype(np.float32).ravel())
     mesh_ob.data.update()
     if arm_ob is not None and context.mode == "OBJECT":
+        names, _, heads, tails, _ = rigdata.tracking_bones(
+            [str(n) for n in arrays["joint_names"]], arrays["parents"], arrays["positions"],
+            arrays["weights"][:1])
         active = context.view_layer.objects.active
         context.view_layer.objects.active = arm_ob
         bpy.ops.object.mode_set(mode="EDIT")
-        for b, bname in enumerate(space.joints.bone_names):
+        for b, bname in enumerate(names):
             eb = arm_ob.data.edit_bones.get(bname)
             if eb is not None:
                 eb.head, eb.tail = heads[b].tolist(), tails[b].tolist()
