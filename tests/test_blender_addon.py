@@ -303,8 +303,9 @@ def test_cmu_asf_amc_slice_imports_and_plays(scene):
     from pipeline.io.asf_amc import read_amc
     from pipeline.io.motion_fk import forward_kinematics
 
+    # CMU's AMC files do not state their rate (120 fps); without it the scene's rate is taken (#17)
     assert bpy.ops.mocap.import_amc(filepath=str(DATA / "cmu" / "01_01.amc"), file_frame_start=100,
-                                    file_frame_end=160, frame_start=1) == {"FINISHED"}
+                                    file_frame_end=160, frame_start=1, fps=120.0) == {"FINISHED"}
     arm = bpy.context.view_layer.objects.active
     assert (scene.frame_start, scene.frame_end, scene.render.fps) == (1, 60, 120)
     m = read_amc(DATA / "cmu" / "01_01.amc").frames(100, 160)
