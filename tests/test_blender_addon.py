@@ -19,6 +19,8 @@ from shared_folder import SHARED_DATA, needs_shared
 pytestmark = pytest.mark.blender
 bpy = pytest.importorskip("bpy")
 
+import blender_helpers  # noqa: E402
+
 import blender_addon  # noqa: E402
 from blender_addon import adapters, backend, rigdata  # noqa: E402
 
@@ -26,23 +28,8 @@ DATA = SHARED_DATA
 ROT = ("Zrotation", "Xrotation", "Yrotation")
 
 
-def _registered() -> bool:
-    return hasattr(bpy.types.Scene, "mocap")
-
-
-@pytest.fixture(scope="module")
-def addon():
-    if not _registered():
-        blender_addon.register()
-    yield blender_addon
-    if _registered():
-        blender_addon.unregister()
-
-
-@pytest.fixture
-def scene(addon):
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    return bpy.context.scene
+_registered = blender_helpers.registered
+addon, scene = blender_helpers.addon, blender_helpers.scene  # the fixtures, for this module's tests
 
 
 def _skeleton():

@@ -13,53 +13,16 @@ import pytest
 pytestmark = pytest.mark.blender
 bpy = pytest.importorskip("bpy")
 
-import blender_addon  # noqa: E402
+import blender_helpers  # noqa: E402
 
-
-def _registered() -> bool:
-    return hasattr(bpy.types.Scene, "mocap")
-
-
-@pytest.fixture(scope="module")
-def addon():
-    if not _registered():
-        blender_addon.register()
-    yield blender_addon
-    if _registered():
-        blender_addon.unregister()
-
-
-@pytest.fixture
-def scene(addon):
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    return bpy.context.scene
+addon, scene = blender_helpers.addon, blender_helpers.scene  # the fixtures, for this module's tests
+make_subject_folder = blender_helpers.make_subject_folder
 
 
 @pytest.fixture(scope="module")
 def subject_dir(tmp_path_factory, small_shape_space, mocap_assets):
     """A subject made by ``mocap subject make`` (mesh, proxy with its xatlas atlas)."""
-    from pipeline import cli
-    from pipeline.body import shape_space as ss
-
-    root = tmp_path_factory.mktemp("subject17")
-    space = mocap_assets.parent / f"shape_space_grid2_v{ss.FORMAT_VERSION}.npz"
-    assert (
-        cli.main(
-            [
-                "-q",
-                "subject",
-                "make",
-                "--features",
-                "height=1.75",
-                "--out",
-                str(root / "subject"),
-                "--shape-space",
-                str(space),
-            ]
-        )
-        == 0
-    )
-    return root / "subject"
+    return make_subject_folder(tmp_path_factory.mktemp("subject17") / "subject", mocap_assets)
 
 
 # ------------------------------------------------------------------ texture on the full mesh

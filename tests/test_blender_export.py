@@ -15,6 +15,8 @@ import pytest
 pytestmark = pytest.mark.blender
 bpy = pytest.importorskip("bpy")
 
+from blender_helpers import make_subject_folder  # noqa: E402
+
 import blender_addon  # noqa: E402
 
 FPS = 25.0
@@ -25,8 +27,6 @@ N_FRAMES = 6
 def track_out(tmp_path_factory, small_shape_space, mocap_assets):
     """A ``mocap track``-shaped output folder: motion.bvh of random poses, report.json naming a
     subject made by ``mocap subject make`` and textured (texture.png on its proxy atlas)."""
-    from pipeline import cli
-    from pipeline.body import shape_space as ss
     from pipeline.body.kinematics import joint_positions
     from pipeline.body.subject import load_subject
     from pipeline.io.bvh import write_bvh
@@ -34,23 +34,7 @@ def track_out(tmp_path_factory, small_shape_space, mocap_assets):
     from pipeline.track.export import poses_to_motion
 
     root = tmp_path_factory.mktemp("export17")
-    space = mocap_assets.parent / f"shape_space_grid2_v{ss.FORMAT_VERSION}.npz"
-    assert (
-        cli.main(
-            [
-                "-q",
-                "subject",
-                "make",
-                "--features",
-                "height=1.70",
-                "--out",
-                str(root / "subject"),
-                "--shape-space",
-                str(space),
-            ]
-        )
-        == 0
-    )
+    make_subject_folder(root / "subject", mocap_assets, height=1.70)
     rng = np.random.default_rng(17)
     save_png(root / "subject" / "texture.png", rng.uniform(0.0, 1.0, (64, 64, 3)))
     sk = load_subject(root / "subject").skeleton()
