@@ -12,6 +12,9 @@ add-on's properties are defined (static items: a saved file keeps the names, not
 from __future__ import annotations
 
 import functools
+import logging
+
+log = logging.getLogger(__name__)
 
 # (name, label, description) of the tracker's optimisers, its default first
 FALLBACK_OPTIMISERS: tuple[tuple[str, str, str], ...] = (
@@ -39,7 +42,8 @@ def optimisers() -> tuple[tuple[str, str, str], ...]:
     """(name, label, description) of ``mocap track --optimiser``'s choices, its default first."""
     try:
         from pipeline.optimise import METHODS, TRACKER_METHODS
-    except ImportError:
+    except Exception as exc:  # noqa: BLE001 - not importable, or broken here: the add-on must still load
+        log.info("pipeline registries not importable here (%s): the panel uses its copy", exc)
         return FALLBACK_OPTIMISERS
     return tuple((n, METHODS[n].label, METHODS[n].description) for n in TRACKER_METHODS)
 
@@ -49,7 +53,8 @@ def likelihoods() -> tuple[str, ...]:
     """The names ``mocap track --likelihood`` takes (joined by ``+``), the default first."""
     try:
         from pipeline.observe.likelihood import LIKELIHOODS
-    except ImportError:
+    except Exception as exc:  # noqa: BLE001 - as in optimisers()
+        log.info("pipeline registries not importable here (%s): the panel uses its copy", exc)
         return FALLBACK_LIKELIHOODS
     return tuple(LIKELIHOODS)
 
