@@ -726,6 +726,7 @@ def test_track_operator_and_batch_script_end_to_end(scene, tiny_session, mocap_a
     m.subject.subject_dir = str(tiny_session / "subject")
     m.track.out_dir = str(tmp_path / "out")
     m.track.particles, m.track.layers, m.track.frame_end = 6, 1, 2
+    m.track.popsize = 6  # CMA-ES (the default, as mocap track's) samples at most particles x layers
     assert bpy.ops.mocap.open_session() == {"FINISHED"}
     # Fit Automatically: mocap init writes a subject folder, which appears rigged
     from pipeline.body import shape_space as ss

@@ -135,6 +135,9 @@ def test_track_operator_argv_is_what_mocap_track_parses(scene, tmp_path):
     assert (args.optimiser, args.popsize, args.likelihood) == ("cmaes", 24, "silhouette+ciede2000")
     m.track.optimiser = "apf"
     assert "--popsize" not in MOCAP_OT_track.job_argv(op, bpy.context)
+    m.track.optimiser, m.track.particles, m.track.layers = "cmaes", 4, 2  # a budget below the population
+    with pytest.raises(RuntimeError, match="Population 24 is more than particles x layers"):
+        bpy.ops.mocap.track()
 
 
 # ------------------------------------------------------------------ polls, poll messages, timeouts, reloads

@@ -33,8 +33,12 @@ class MOCAP_OT_track(JobOperator, bpy.types.Operator):
     @classmethod
     def ready(cls, context: bpy.types.Context) -> bool:
         m = context.scene.mocap  # the subject and output folders are checked (and named) by job_argv
+        t = m.track
+        if t.optimiser == "cmaes" and t.popsize > t.particles * t.layers:
+            return polls.refuse(cls, f"Population {t.popsize} is more than particles x layers "
+                                f"({t.particles * t.layers}), the evaluations per frame")
         return polls.filled(cls, (m.session.session_dir, "session folder (Session panel)")) and (
-            bool(m.track.likelihood) or polls.refuse(cls, "Choose at least one likelihood"))
+            bool(t.likelihood) or polls.refuse(cls, "Choose at least one likelihood"))
 
     def job_settings(self, context: bpy.types.Context):
         return context.scene.mocap.track
