@@ -753,8 +753,8 @@ def test_track_operator_and_batch_script_end_to_end(scene, tiny_session, mocap_a
     blend = tmp_path / "take.blend"
     script = _script("track")
     assert script.main([str(tiny_session / "session"), "--subject", str(tiny_session / "subject"), "--out",
-                        str(tmp_path / "out2"), "--particles", "6", "--layers", "1", "--frames", "0:2",
-                        "--blend", str(blend)]) == 0
+                        str(tmp_path / "out2"), "--particles", "6", "--layers", "1", "--popsize", "6",
+                        "--frames", "0:2", "--blend", str(blend)]) == 0
     bpy.ops.wm.open_mainfile(filepath=str(blend))
     types = sorted(o.type for o in bpy.data.objects)
     assert types.count("CAMERA") == 2 and types.count("ARMATURE") == 2 and types.count("MESH") == 1
