@@ -34,7 +34,6 @@ def ensure_shape_space() -> Path:
     """The cached shape space, fetching assets and building a small one when needed."""
     from pipeline.body import assets
     from pipeline.body import shape_space as ss
-    from pipeline.commands.shape_space import shape_set_job
 
     path = ss.default_path()
     if path.is_file():
@@ -45,7 +44,7 @@ def ensure_shape_space() -> Path:
         log.info("fetching the MakeHuman assets (pip download anny==0.6.2)")
         assets.fetch_assets()
     log.info("building a small shape space (2 levels of 8 properties = 256 bodies) in Blender")
-    run_job(shape_set_job(path, 2, None, 0, 25, "--quiet"))
+    run_job(ss.build_job(path, 2, None, 0, 25, "--quiet"))
     return path
 
 

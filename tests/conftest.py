@@ -23,7 +23,6 @@ def small_shape_space(mocap_assets):
     Cached beside the assets as ``shape_space_grid2.npz``; rebuilt when missing or of an older format.
     """
     from pipeline.body import shape_space as ss
-    from pipeline.commands.shape_space import shape_set_job
     from pipeline.core.blender_job import run_job
 
     path = mocap_assets.parent / f"shape_space_grid{SMALL_GRID}_v{ss.FORMAT_VERSION}.npz"
@@ -33,5 +32,5 @@ def small_shape_space(mocap_assets):
             return space
     except (FileNotFoundError, ValueError):
         pass
-    run_job(shape_set_job(path, SMALL_GRID, None, 0, 25, "--quiet", "--cache", str(mocap_assets.parent)))
+    run_job(ss.build_job(path, SMALL_GRID, None, 0, 25, "--quiet", "--cache", str(mocap_assets.parent)))
     return ss.load(path)

@@ -181,14 +181,13 @@ def test_missing_and_corrupt_shape_space(tmp_path):
 def test_full_shape_space_figures(mocap_assets):
     """The default 3-level grid (6561 bodies): built once into the cache (about 6 minutes on 2 cores)."""
     from pipeline.body import subject as subj
-    from pipeline.commands.shape_space import shape_set_job
     from pipeline.core.blender_job import run_job
 
     path = ss.default_path(mocap_assets.parent)
     try:
         space = ss.load(path)
     except (FileNotFoundError, ValueError):
-        run_job(shape_set_job(path, 3, None, 0, 25, "--quiet"))
+        run_job(ss.build_job(path, 3, None, 0, 25, "--quiet"))
         space = ss.load(path)
     info = space.info
     if info.get("bodies") != 6561:

@@ -44,6 +44,7 @@ from pipeline.body.measure import (
 )
 from pipeline.body.rig_placement import JointPlacement, rig_vertex_sets
 from pipeline.core.atomic import atomic_save
+from pipeline.core.blender_job import BlenderJob
 from pipeline.core.errors import InputError, MissingInputError
 from pipeline.core.progress import Progress, report
 from pipeline.core.validate import as_rng
@@ -576,3 +577,13 @@ def load(path: str | os.PathLike | None = None) -> ShapeSpace:
         raise InputError(
             f"unreadable shape space ({exc}); rebuild with `mocap shape-space build`", path=path
         ) from None
+
+
+def build_job(
+    out: Path, grid: int, subset: int | None, seed: int, components: int, *extra: str
+) -> BlenderJob:
+    """The Blender job that builds the shape space into ``out`` (``extra``: more builder arguments)."""
+    args = ["--grid", str(grid), "--seed", str(seed), "--components", str(components), "--out", str(out)]
+    if subset is not None:
+        args += ["--subset", str(subset)]
+    return BlenderJob("shape space build", "blender_addon.builders.shape_set", (*args, *extra))

@@ -14,7 +14,7 @@ from pathlib import Path
 
 from pipeline.body import assets
 from pipeline.body import shape_space as ss
-from pipeline.core.blender_job import BlenderJob, run_job
+from pipeline.core.blender_job import run_job
 from pipeline.core.errors import InputError
 
 
@@ -26,16 +26,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--components", type=int, default=25, help="principal components kept")
     parser.add_argument("--out", type=Path, default=None, help="default: $MOCAP_CACHE/shape_space.npz")
     parser.add_argument("--force", action="store_true", help="rebuild even if the output exists")
-
-
-def shape_set_job(
-    out: Path, grid: int, subset: int | None, seed: int, components: int, *extra: str
-) -> BlenderJob:
-    """The Blender job that builds the shape space into ``out`` (``extra``: more builder arguments)."""
-    args = ["--grid", str(grid), "--seed", str(seed), "--components", str(components), "--out", str(out)]
-    if subset is not None:
-        args += ["--subset", str(subset)]
-    return BlenderJob("shape space build", "blender_addon.builders.shape_set", (*args, *extra))
 
 
 def run(args: argparse.Namespace) -> int:
@@ -50,7 +40,7 @@ def run(args: argparse.Namespace) -> int:
     if out.is_file() and not args.force:
         print(f"shape space already built: {out} (use --force to rebuild)")
         return 0
-    run_job(shape_set_job(out, args.grid, args.subset, args.seed, args.components))
+    run_job(ss.build_job(out, args.grid, args.subset, args.seed, args.components))
     space = ss.load(out)
     info = space.info
     print(
