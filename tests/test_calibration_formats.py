@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 import pytest
 import tomli_w
+from calibration_helpers import write_easymocap
 
 from pipeline.camera.calibration import read_calibration
 from pipeline.camera.importers import (
@@ -172,26 +173,9 @@ def test_caliscope_fisheye_coefficients_are_k1_to_k4(tmp_path):
         read_caliscope(path)
 
 
-def _write_easymocap(folder: Path, cams: list[Camera]) -> None:
-    intri = cv2.FileStorage(str(folder / "intri.yml"), cv2.FILE_STORAGE_WRITE)
-    extri = cv2.FileStorage(str(folder / "extri.yml"), cv2.FILE_STORAGE_WRITE)
-    for fs in (intri, extri):
-        fs.startWriteStruct("names", cv2.FileNode_SEQ)
-        for cam in cams:
-            fs.write("", cam.name)
-        fs.endWriteStruct()
-    for cam in cams:  # no H_ / W_ entries: EasyMocap writes them only sometimes
-        intri.write(f"K_{cam.name}", cam.K)
-        intri.write(f"dist_{cam.name}", cam.dist.reshape(1, 5))
-        extri.write(f"R_{cam.name}", cam.rodrigues.reshape(3, 1))
-        extri.write(f"T_{cam.name}", cam.t.reshape(3, 1))
-    intri.release()
-    extri.release()
-
-
 def test_easymocap_sizes_come_from_the_frames_beside_the_files(tmp_path):
     cams = [dataclasses.replace(c, name=f"{i + 1:02d}") for i, c in enumerate(_ring(2, size=(320, 240)))]
-    _write_easymocap(tmp_path, cams)
+    write_easymocap(tmp_path, cams, sizes=False)
     with pytest.raises(InputError, match=r"no image size for camera '01'"):
         load_calibration(tmp_path)
     _write_video(tmp_path / "videos" / "01.mp4", (320, 240))

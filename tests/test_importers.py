@@ -11,6 +11,7 @@ import cv2
 import numpy as np
 import pytest
 import tomli_w
+from calibration_helpers import write_easymocap
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from shared_folder import SHARED_DATA, needs_shared
@@ -115,23 +116,7 @@ def _easymocap_cameras() -> list[Camera]:
 
 def test_easymocap_written_by_cv2_filestorage(tmp_path):
     cams = _easymocap_cameras()
-    intri = cv2.FileStorage(str(tmp_path / "intri.yml"), cv2.FILE_STORAGE_WRITE)
-    extri = cv2.FileStorage(str(tmp_path / "extri.yml"), cv2.FILE_STORAGE_WRITE)
-    for fs in (intri, extri):
-        fs.startWriteStruct("names", cv2.FileNode_SEQ)
-        for cam in cams:
-            fs.write("", cam.name)
-        fs.endWriteStruct()
-    for cam in cams:
-        intri.write(f"K_{cam.name}", cam.K)
-        intri.write(f"dist_{cam.name}", cam.dist.reshape(1, 5))
-        intri.write(f"H_{cam.name}", cam.size[1])
-        intri.write(f"W_{cam.name}", cam.size[0])
-        extri.write(f"R_{cam.name}", cam.rodrigues.reshape(3, 1))
-        extri.write(f"Rot_{cam.name}", cam.R)
-        extri.write(f"T_{cam.name}", cam.t.reshape(3, 1))
-    intri.release()
-    extri.release()
+    write_easymocap(tmp_path, cams, rotations=True)
     assert detect_format(tmp_path / "intri.yml") == "easymocap"
     calib = load_calibration(tmp_path / "extri.yml")  # either file, or the folder
     assert calib.names == ["01", "02", "03"]
