@@ -12,10 +12,10 @@ def test_bench_likelihood_tiny(tmp_path, capsys):
     assert rc == 0
     rec = json.loads(out.read_text())
     names = [c["likelihood"] for c in rec["cases"]]
-    assert names == ["silhouette", "relaxed", "colour", "ciede2000", "mi", "gradual", "compressive",
+    assert names == ["xor", "silhouette", "colour", "ciede2000", "mi", "gradual", "compressive",
                      "compressive-sparse"]
     base = rec["cases"][0]
-    assert base["ratio_vs_silhouette"] == 1.0
+    assert base["ratio_vs_xor"] == 1.0
     for c in rec["cases"]:
         assert c["seconds_per_batch"] > 0 and 0 < c["pixel_fraction"] <= 1.0
     grad = rec["cases"][names.index("gradual")]

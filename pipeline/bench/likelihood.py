@@ -73,8 +73,8 @@ def _likelihoods(scene, obs, n_pixels: int):
 
     n_samples = max(500, n_pixels // 20)
     return {
-        "silhouette": lambda: L.SilhouetteXOR(obs, scene),
-        "relaxed": lambda: L.RelaxedSilhouette(obs, scene),
+        "xor": lambda: L.SilhouetteXOR(obs, scene),  # the baseline of the ratios
+        "silhouette": lambda: L.RelaxedSilhouette(obs, scene),
         "colour": lambda: L.ColourLab(obs, scene),
         "ciede2000": lambda: L.ColourDeltaE(obs, scene, n_samples=n_samples),
         "mi": lambda: L.MutualInformationLikelihood(obs, scene, n_samples=n_samples),
@@ -114,7 +114,7 @@ def run(args: argparse.Namespace) -> dict:
     wanted = [s for s in args.only.split(",") if s]
     makers = _likelihoods(scene, obs, n_pixels)
     if wanted:
-        makers = {k: v for k, v in makers.items() if k in wanted or k == "silhouette"}
+        makers = {k: v for k, v in makers.items() if k in wanted or k == "xor"}
     scene.screen(poses[:4])
     t_screen = []
     for _ in range(max(1, args.repeats)):
@@ -133,9 +133,9 @@ def run(args: argparse.Namespace) -> dict:
             lik(poses)
             times.append(time.perf_counter() - t0)
         t = float(np.median(times))
-        if name == "silhouette":
+        if name == "xor":
             base = t
-        case = {"likelihood": name, "seconds_per_batch": t, "ratio_vs_silhouette": t / base,
+        case = {"likelihood": name, "seconds_per_batch": t, "ratio_vs_xor": t / base,
                 "evals_per_s": args.poses * args.views / t,
                 "ms_per_render": 1e3 * t / (args.poses * args.views)}
         if name.startswith(("gradual", "compressive")):  # these depend on the annealing layer
@@ -148,7 +148,7 @@ def run(args: argparse.Namespace) -> dict:
                 last.append(time.perf_counter() - t0)
             lik.set_layer(0)
             case["seconds_per_batch_last_layer"] = float(np.median(last))
-            case["ratio_vs_silhouette_last_layer"] = float(np.median(last)) / base
+            case["ratio_vs_xor_last_layer"] = float(np.median(last)) / base
         case.update(_touched(name, lik, n_pixels))
         cases.append(case)
         log.info("%s: %.3f s", name, t)
@@ -160,10 +160,10 @@ def run(args: argparse.Namespace) -> dict:
           f"{head[7]:>7}")
     for c in cases:
         last = c.get("pixel_fraction_last_layer")
-        lr = c.get("ratio_vs_silhouette_last_layer")
-        print(f"{c['likelihood']:<18} {c['seconds_per_batch']:>9.3f} {c['ratio_vs_silhouette']:>7.2f} "
+        lr = c.get("ratio_vs_xor_last_layer")
+        print(f"{c['likelihood']:<18} {c['seconds_per_batch']:>9.3f} {c['ratio_vs_xor']:>7.2f} "
               f"{c['ms_per_render']:>10.3f} {c['pixel_fraction']:>8.3f} {'':>10} "
               f"{'' if lr is None else f'{lr:.2f}':>7} {'' if last is None else f'{last:.3f}':>7}")
     return {"size": list(size), "poses": args.poses, "views": args.views, "mesh": mesh_name,
-            "triangles": n_tri, "baseline": "silhouette", "screen_seconds_per_batch": screen_s,
+            "triangles": n_tri, "baseline": "xor", "screen_seconds_per_batch": screen_s,
             "cases": cases}
