@@ -32,7 +32,6 @@ from __future__ import annotations
 import logging
 import math
 import os
-import re
 import tomllib
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -44,7 +43,8 @@ import tomli_w
 
 from pipeline.camera.model import Camera, rodrigues_to_matrix
 from pipeline.core.atomic import atomic_write
-from pipeline.core.errors import InputError, MissingInputError
+from pipeline.core.errors import InputError
+from pipeline.core.text import read_toml
 
 log = logging.getLogger(__name__)
 
@@ -141,16 +141,7 @@ def read_calibration(path: str | os.PathLike, *, units: str | None = None) -> Ca
     for anything malformed (bad TOML, missing ``matrix``, wrong shape, NaN ...).
     """
     path = Path(path)
-    if not path.is_file():
-        raise MissingInputError("calibration file not found", path=path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        match = re.search(r"at line (\d+)", str(exc))  # Python 3.11 has no exc.lineno
-        line = int(match.group(1)) if match else None
-        raise InputError(f"not valid TOML ({exc})", path=path, line=line) from None
-    except UnicodeDecodeError as exc:
-        raise InputError(f"not a text file ({exc.reason})", path=path) from None
+    data = read_toml(path, "calibration file not found")
     return calibration_from_dict(data, path=path, units=units)
 
 

@@ -36,7 +36,6 @@ import dataclasses
 import logging
 import os
 import re
-import tomllib
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping
 from pathlib import Path
@@ -55,6 +54,7 @@ from pipeline.camera.calibration import (
 )
 from pipeline.camera.model import Camera, rodrigues_to_matrix
 from pipeline.core.errors import InputError, MissingInputError
+from pipeline.core.text import read_text, read_toml
 
 log = logging.getLogger(__name__)
 
@@ -206,20 +206,11 @@ def convert_calibration(src: str | os.PathLike, dst: str | os.PathLike, **option
 def _read_text(path: Path) -> str:
     if not path.is_file():
         raise MissingInputError("calibration file not found", path=path)
-    try:
-        return path.read_text(encoding="utf-8", errors="strict")
-    except UnicodeDecodeError as exc:
-        raise InputError(f"not a text file ({exc.reason})", path=path) from None
+    return read_text(path)
 
 
 def _load_toml(path: Path) -> dict[str, Any]:
-    try:
-        return tomllib.loads(_read_text(path))
-    except tomllib.TOMLDecodeError as exc:
-        match = re.search(r"at line (\d+)", str(exc))
-        raise InputError(
-            f"not valid TOML ({exc})", path=path, line=int(match.group(1)) if match else None
-        ) from None
+    return read_toml(path, "calibration file not found")
 
 
 def _camera(path: Path, field: str, **kwargs: Any) -> Camera:

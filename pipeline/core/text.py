@@ -3,12 +3,14 @@
 :func:`read_text` serves the motion formats (BVH, ASF, AMC): bytes decoded as UTF-8 with undecodable
 bytes replaced (old files are often Latin-1; only ASCII matters to the grammar), and old Mac line
 ends (``\\r`` alone) turned into ``\\n``; CRLF is left to the parsers, which accept it.
-:func:`read_toml` serves the shipped TOML definitions (skeleton, joint limits).
+:func:`read_toml` serves every TOML file (skeleton, joint limits, calibrations): strict UTF-8, and the
+line of a syntax error in the message.
 """
 
 from __future__ import annotations
 
 import os
+import re
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -36,18 +38,25 @@ def read_text(path: str | os.PathLike) -> str:
     return text
 
 
-def read_toml(path: Path, missing: str) -> dict[str, Any]:
+def read_toml(path: str | os.PathLike, missing: str = "no such file") -> dict[str, Any]:
     """The parsed TOML document at ``path``.
 
     Raises
     ------
     MissingInputError with the message ``missing`` if the file does not exist; InputError naming the
-    file if it is not valid TOML.
+    file (and the line, for a syntax error) if it is not UTF-8 or not valid TOML.
     """
+    path = Path(path)
     if not path.is_file():
         raise MissingInputError(missing, path=path)
     try:
-        with open(path, "rb") as fh:
-            return tomllib.load(fh)
+        text = path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise InputError(f"not a text file ({exc.reason})", path=path) from None
+    try:
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"not valid TOML ({exc})", path=path) from None
+        match = re.search(r"at line (\d+)", str(exc))  # Python 3.11 has no exc.lineno
+        raise InputError(
+            f"not valid TOML ({exc})", path=path, line=int(match.group(1)) if match else None
+        ) from None
