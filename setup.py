@@ -8,6 +8,6 @@ package ``pipeline._assets`` (mapped by ``[tool.setuptools.package-dir]``), foun
 
 from setuptools import find_packages, setup
 
-ASSETS = ["pipeline._assets", "pipeline._assets.demo"]
+ASSETS = ["pipeline._assets", "pipeline._assets.demo", "pipeline._assets.rig_maps"]
 
 setup(packages=find_packages(include=["pipeline*", "blender_addon*"]) + ASSETS)

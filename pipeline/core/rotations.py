@@ -673,3 +673,35 @@ def tangent_plane_step(q: np.ndarray, d: np.ndarray) -> np.ndarray:
     basis = tangent_basis(q)
     step = np.einsum("...ij,...j->...i", basis, np.asarray(d, dtype=np.float64))
     return quaternion_normalize(quaternion_normalize(q) + 0.5 * step)
+
+
+def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The smallest rotation taking direction ``a`` onto direction ``b`` (swing only, no twist), batched.
+
+    ``R = exp(theta [n]x)`` with ``n = a x b / |a x b|`` and ``theta = atan2(|a x b|, a . b)``; for
+    opposite directions the axis is any one perpendicular to ``a``.
+
+    Parameters
+    ----------
+    a, b : (..., 3) float64, non-zero vectors (any lengths), broadcast against each other.
+
+    Returns
+    -------
+    (..., 3, 3) float64 rotations with ``R a / |a| = b / |b|``.
+    """
+    a, b = np.broadcast_arrays(np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64))
+    if a.shape[-1:] != (3,):
+        raise ValueError(f"a and b must have shape (..., 3), got {a.shape}")
+    na, nb = np.linalg.norm(a, axis=-1), np.linalg.norm(b, axis=-1)
+    if np.any(na < 1e-12) or np.any(nb < 1e-12):
+        raise ValueError("rotation_between: zero-length direction")
+    ua, ub = a / na[..., None], b / nb[..., None]
+    cross = np.cross(ua, ub)
+    s = np.linalg.norm(cross, axis=-1)
+    c = np.sum(ua * ub, axis=-1)
+    theta = np.arctan2(s, c)
+    # axis: a x b, or (opposite directions) a perpendicular of a built from its smallest component
+    perp = np.cross(ua, np.eye(3)[np.argmin(np.abs(ua), axis=-1)])
+    axis = np.where((s > 1e-9)[..., None], cross, perp)
+    axis = axis / np.linalg.norm(axis, axis=-1, keepdims=True)
+    return axis_angle_to_matrix(axis * theta[..., None])
