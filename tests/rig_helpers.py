@@ -48,7 +48,11 @@ def humanoid(rename=lambda n: n, arms_down_deg: float = 0.0):
     for n, (p, h, t) in _LEFT.items():
         bones[n] = (p, h, t)
     for n, (p, h, t) in _LEFT.items():
-        bones[_mirror(n)] = (_mirror(p) if p.startswith("Left") else p, (-h[0], h[1], h[2]), (-t[0], t[1], t[2]))
+        bones[_mirror(n)] = (
+            _mirror(p) if p.startswith("Left") else p,
+            (-h[0], h[1], h[2]),
+            (-t[0], t[1], t[2]),
+        )
     names = list(bones)
     heads = np.array([bones[n][1] for n in names], dtype=float)
     tails = np.array([bones[n][2] for n in names], dtype=float)
@@ -63,7 +67,13 @@ def humanoid(rename=lambda n: n, arms_down_deg: float = 0.0):
             tails[i] = pivot + R @ (tails[i] - pivot)
     rolls = np.linspace(-0.6, 0.9, len(names))  # arbitrary rolls: the maths must not depend on them
     parents = [bones[n][0] for n in names]
-    return [rename(n) for n in names], [None if p is None else rename(p) for p in parents], heads, tails, rolls
+    return (
+        [rename(n) for n in names],
+        [None if p is None else rename(p) for p in parents],
+        heads,
+        tails,
+        rolls,
+    )
 
 
 def bone_matrix(head, tail, roll: float) -> np.ndarray:

@@ -40,7 +40,7 @@ def walk() -> SourceMotion:
 def target_rig(rename=lambda n: n, arms_down_deg=0.0) -> TargetRig:
     names, parents, heads, tails, rolls = humanoid(rename, arms_down_deg)
     idx = {n: i for i, n in enumerate(names)}
-    rest = np.array([bone_matrix(h, t, r) for h, t, r in zip(heads, tails, rolls)])
+    rest = np.array([bone_matrix(h, t, r) for h, t, r in zip(heads, tails, rolls, strict=True)])
     par = [-1 if p is None else idx[p] for p in parents]
     return TargetRig(names, par, rest, np.linalg.norm(tails - heads, axis=1))
 

@@ -93,7 +93,7 @@ def read_name_map(path: str | Path) -> NameMap:
     rig = doc.get("rig", {})
     bones = doc.get("bones")
     if not isinstance(bones, dict) or not all(isinstance(v, str) for v in bones.values()):
-        raise InputError("needs a [bones] table of target = \"SourceJoint\" strings", path=path, field="bones")
+        raise InputError('needs a [bones] table of target = "SourceJoint" strings', path=path, field="bones")
     prefixes = rig.get("prefixes", [])
     if not isinstance(prefixes, list) or not all(isinstance(p, str) for p in prefixes):
         raise InputError("must be a list of strings", path=path, field="rig.prefixes")
@@ -220,7 +220,9 @@ def _children(parents: np.ndarray) -> list[list[int]]:
     return kids
 
 
-def _next_mapped(b: int, kids: list[list[int]], mapped: set[int], tails: np.ndarray, heads: np.ndarray) -> int:
+def _next_mapped(
+    b: int, kids: list[list[int]], mapped: set[int], tails: np.ndarray, heads: np.ndarray
+) -> int:
     """The nearest mapped descendant of bone ``b`` (fewest generations, then closest head to b's tail)."""
     level = list(kids[b])
     while level:
