@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import bpy
 
-from . import io_motion, jobs, preferences, properties, session, subject, track, ui
+from . import io_motion, jobs, preferences, properties, retarget, session, subject, track, ui
 
-_MODULES = (preferences, properties, ui, jobs, session, subject, track, io_motion)
+_MODULES = (preferences, properties, ui, jobs, session, subject, track, io_motion, retarget)
 
 
 def _classes() -> list[type]:

@@ -34,6 +34,7 @@ hips) moves as the source root, scaled by the ratio of leg lengths (eq. 4.2 for 
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -389,3 +390,55 @@ def bone_direction_errors(
         sin = np.linalg.norm(np.cross(d_t, d_s), axis=-1)
         out[target.names[b]] = np.degrees(np.arctan2(sin, np.sum(d_t * d_s, axis=-1)))
     return out
+
+
+def solve_arrays(arrays: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """:func:`retarget` on plain arrays (what the Blender add-on sends, in-process or by the worker).
+
+    Keys in: ``source_names, source_parents, rest_heads, rest_tails, positions, deltas,
+    target_names, target_parents, target_rest, target_lengths, target_world, map_name`` ("": detect).
+    Keys out: ``basis`` (F, B, 4, 4), ``pose`` (F, B, 4, 4), ``driven`` (B,) bool, ``segments``
+    (B, 2) int (:attr:`Retargeted.segments`; -2 for bones not mapped), ``map_name``.
+    """
+    source = SourceMotion(
+        [str(n) for n in arrays["source_names"]], arrays["source_parents"], arrays["rest_heads"],
+        arrays["rest_tails"], arrays["positions"], arrays["deltas"],
+    )  # fmt: skip
+    target = TargetRig([str(n) for n in arrays["target_names"]], arrays["target_parents"],
+                       arrays["target_rest"], arrays["target_lengths"])  # fmt: skip
+    wanted = str(arrays.get("map_name", ""))
+    maps = name_maps()
+    if wanted and wanted not in maps:
+        raise InputError(f"unknown name map {wanted!r}; known: {', '.join(sorted(maps))}", field="map_name")
+    nmap = maps[wanted] if wanted else detect_name_map(target.names, maps)
+    res = retarget(source, target, nmap.resolve(target.names), arrays.get("target_world"))
+    driven = np.zeros(len(target.names), dtype=bool)
+    driven[list(res.driven)] = True
+    seg = np.full((len(target.names), 2), -2, dtype=np.int64)
+    for b, jk in res.segments.items():
+        seg[b] = jk
+    return {"basis": res.basis, "pose": res.pose, "driven": driven, "segments": seg,
+            "map_name": np.array(nmap.name)}  # fmt: skip
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m pipeline.body.rig_retarget IN.npz OUT.npz``: :func:`solve_arrays` for the add-on's
+    worker path (a Blender whose Python lacks the pipeline). Errors: one line on stderr, status 2."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    if len(args) != 2:
+        print("usage: python -m pipeline.body.rig_retarget IN.npz OUT.npz", file=sys.stderr)
+        return 2
+    try:
+        with np.load(args[0], allow_pickle=False) as z:
+            out = solve_arrays({k: z[k] for k in z.files})
+        tmp = args[1] + ".tmp.npz"
+        np.savez(tmp, **out)
+        Path(tmp).replace(args[1])
+    except (ValueError, OSError, KeyError) as exc:
+        print(f"retarget: error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
