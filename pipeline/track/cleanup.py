@@ -99,8 +99,10 @@ def _leg_indices(motion: Motion) -> dict[str, tuple[int, int, int]]:
                                  field="skeleton")  # fmt: skip
             out[side] = idx  # type: ignore[assignment]
     if not out:
-        raise InputError("no leg chain LeftUpLeg-LeftLeg-LeftFoot or RightUpLeg-RightLeg-RightFoot (CMU names)",
-                         field="skeleton")  # fmt: skip
+        raise InputError(
+            "no leg chain LeftUpLeg-LeftLeg-LeftFoot or RightUpLeg-RightLeg-RightFoot (CMU names)",
+            field="skeleton",
+        )
     return out
 
 
