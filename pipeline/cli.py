@@ -36,6 +36,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "bench": ("bench", "benchmarks: io, body, optimisers, render, likelihood, sessions, track"),
     "demo": ("demo", "run the whole pipeline on the shipped demo clip"),
     "calibration": ("calibration", "other tools' calibrations in (convert); floor and up axis (align)"),
+    "clean": ("clean", "clean a clip: feet pinned while in contact, optional low-pass filter"),
 }
 
 log = logging.getLogger(__name__)

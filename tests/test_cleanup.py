@@ -165,3 +165,31 @@ def test_bad_settings_name_the_field():
         ContactConfig(speed=-1)
     with pytest.raises(InputError, match="lowpass"):
         CleanConfig(lowpass=-3)
+
+
+def test_mocap_clean_on_a_track_folder_and_on_a_clip(walk30, tmp_path, capsys):
+    import json
+
+    from pipeline.cli import main
+    from pipeline.io.bvh import write_bvh
+
+    out = tmp_path / "OUT"
+    out.mkdir()
+    write_bvh(out / "motion.bvh", _slid(walk30))
+    assert main(["clean", str(out), "--lowpass", "6"]) == 0
+    for name in ("motion.bvh", "motion.asf", "motion.amc", "joints.csv", "clean.json"):
+        assert (out / "clean" / name).is_file(), name
+    rep = json.loads((out / "clean" / "clean.json").read_text())
+    assert rep["settings"]["lowpass_hz"] == 6.0
+    assert rep["slide_after"]["mean_mm"] < 0.1 * rep["slide_before"]["mean_mm"]
+    cleaned = read_bvh(out / "clean" / "motion.bvh")
+    assert cleaned.num_frames == walk30.num_frames
+    # a clip: --out is required; bad input is one line and status 2, nothing written
+    assert main(["clean", str(out / "motion.bvh")]) == 2
+    assert main(["clean", str(out / "motion.bvh"), "--out", str(tmp_path / "c.bvh"), "--lowpass", "40"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("mocap clean: error:") and "lowpass" in err[-1]
+    assert not (tmp_path / "c.bvh").exists()
+    assert main(["clean", str(tmp_path)]) == 2  # a folder without motion.bvh
+    assert main(["clean", str(out / "motion.bvh"), "--out", str(tmp_path / "c.bvh")]) == 0
+    assert (tmp_path / "c.bvh").is_file() and (tmp_path / "c.clean.json").is_file()
