@@ -28,8 +28,11 @@ from pipeline.track.contacts import ContactConfig
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("input", metavar="IN", help="a `mocap track` output folder, or a .bvh / .amc clip")
-    parser.add_argument("--out", metavar="PATH", help="output: a folder for a track folder (default IN/clean), "
-                        "a .bvh / .amc / .csv file for a clip (required then)")  # fmt: skip
+    parser.add_argument(
+        "--out",
+        metavar="PATH",
+        help="output: a folder for a track folder (default IN/clean), a .bvh / .amc / .csv file for a clip",
+    )
     parser.add_argument("--no-feet", action="store_true", help="do not pin the feet")
     parser.add_argument("--lowpass", type=float, default=0.0, metavar="HZ",
                         help="low-pass cutoff in Hz (default 0: off; 6 suits walking at 30 fps)")  # fmt: skip
@@ -96,7 +99,8 @@ def run(args: argparse.Namespace) -> int:
     with atomic_write(report, "w") as fh:
         json.dump(summary, fh, indent=1)
     n = sum(len(c) for c in res.contacts.values())
-    print(f"cleaned {motion.num_frames} frames: {n} foot contacts, slide {summary['slide_before']['mean_mm']:.1f}"
-          f" -> {summary['slide_after']['mean_mm']:.1f} mm per contact; wrote "
+    before, after = summary["slide_before"]["mean_mm"], summary["slide_after"]["mean_mm"]
+    print(f"cleaned {motion.num_frames} frames: {n} foot contacts, slide {before:.1f} -> {after:.1f} mm per "
+          "contact; wrote "
           f"{', '.join(str(p) for p in [*written, report])}")  # fmt: skip
     return 0
