@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import bpy
 
-from . import io_motion, jobs, preferences, properties, retarget, session, subject, track, ui
+from . import cleanup, io_motion, jobs, preferences, properties, retarget, session, subject, track, ui
 
-_MODULES = (preferences, properties, ui, jobs, session, subject, track, io_motion, retarget)
+_MODULES = (preferences, properties, ui, jobs, session, subject, track, io_motion, retarget, cleanup)
 
 
 def _classes() -> list[type]:
