@@ -19,14 +19,35 @@ class MOCAP_OT_clean_motion(bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     feet: BoolProperty(name="Pin Feet", default=True, description="Keep feet still while in contact")
-    lowpass: FloatProperty(name="Low-pass (Hz)", default=0.0, min=0.0, max=60.0,
-                           description="Butterworth low-pass cutoff, forward and backward; 0 = off")  # fmt: skip
-    contact_height: FloatProperty(name="Contact Height", default=0.05, min=0.001, max=0.5, unit="LENGTH",
-                                  description="Ankle height above its floor level that counts as contact")  # fmt: skip
-    contact_speed: FloatProperty(name="Contact Speed", default=0.5, min=0.01, max=5.0,
-                                 description="Ankle speed (m/s) below which a low foot is planted")  # fmt: skip
-    blend: IntProperty(name="Blend Frames", default=4, min=0, max=30,
-                       description="Frames over which the pin fades in and out")  # fmt: skip
+    lowpass: FloatProperty(
+        name="Low-pass (Hz)",
+        default=0.0,
+        min=0.0,
+        max=60.0,
+        description="Butterworth low-pass cutoff, forward and backward; 0 = off",
+    )
+    contact_height: FloatProperty(
+        name="Contact Height",
+        default=0.05,
+        min=0.001,
+        max=0.5,
+        unit="LENGTH",
+        description="Ankle height above its floor level that counts as contact",
+    )
+    contact_speed: FloatProperty(
+        name="Contact Speed",
+        default=0.5,
+        min=0.01,
+        max=5.0,
+        description="Ankle speed (m/s) below which a low foot is planted",
+    )
+    blend: IntProperty(
+        name="Blend Frames",
+        default=4,
+        min=0,
+        max=30,
+        description="Frames over which the pin fades in and out",
+    )
 
     @classmethod
     def poll(cls, context: bpy.types.Context) -> bool:
@@ -46,9 +67,16 @@ class MOCAP_OT_clean_motion(bpy.types.Operator):
         from . import work
 
         try:
-            work.clean_armature(context, context.view_layer.objects.active, feet=self.feet, lowpass=self.lowpass,
-                                contact_height=self.contact_height, contact_speed=self.contact_speed,
-                                blend=self.blend, report=self.report)  # fmt: skip
+            work.clean_armature(
+                context,
+                context.view_layer.objects.active,
+                feet=self.feet,
+                lowpass=self.lowpass,
+                contact_height=self.contact_height,
+                contact_speed=self.contact_speed,
+                blend=self.blend,
+                report=self.report,
+            )
         except ERRORS as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}

@@ -18,10 +18,23 @@ from .. import adapters, backend, preferences, rigdata
 from ..io_motion import work as io_work
 
 
-def _clean_args(src: str, dst: str, feet: bool, lowpass: float, height: float, speed: float,
-                blend: int) -> list[str]:  # fmt: skip
-    args = ["clean", src, "--out", dst, "--lowpass", repr(float(lowpass)), "--contact-height",
-            repr(float(height)), "--contact-speed", repr(float(speed)), "--blend", str(int(blend))]  # fmt: skip
+def _clean_args(
+    src: str, dst: str, feet: bool, lowpass: float, height: float, speed: float, blend: int
+) -> list[str]:
+    args = [
+        "clean",
+        src,
+        "--out",
+        dst,
+        "--lowpass",
+        repr(float(lowpass)),
+        "--contact-height",
+        repr(float(height)),
+        "--contact-speed",
+        repr(float(speed)),
+        "--blend",
+        str(int(blend)),
+    ]
     return args + ([] if feet else ["--no-feet"])
 
 
@@ -58,8 +71,9 @@ def clean_armature(
         tmp = os.path.join(folder, "motion.npz")
         rig.save(tmp)
         backend.run_worker(python, ["write-motion", tmp, src])
-        proc = subprocess.run([python, "-m", "pipeline", "-q", *args], capture_output=True, text=True,
-                              timeout=600, check=False)  # fmt: skip
+        proc = subprocess.run(
+            [python, "-m", "pipeline", "-q", *args], capture_output=True, text=True, timeout=600, check=False
+        )
         if proc.returncode != 0:
             lines = [ln for ln in (proc.stderr or "").splitlines() if ln.strip()]
             raise backend.BackendError(lines[-1] if lines else "mocap clean failed")
@@ -74,6 +88,9 @@ def clean_armature(
         summary = json.load(fh)
     if report is not None:
         n = sum(len(c) for c in summary["contacts"].values())
-        report({"INFO"}, f"{new.name}: {n} foot contacts, slide {summary['slide_before']['mean_mm']:.1f} -> "
-                         f"{summary['slide_after']['mean_mm']:.1f} mm per contact")  # fmt: skip
+        report(
+            {"INFO"},
+            f"{new.name}: {n} foot contacts, slide {summary['slide_before']['mean_mm']:.1f} -> "
+            f"{summary['slide_after']['mean_mm']:.1f} mm per contact",
+        )
     return new
