@@ -28,8 +28,10 @@ from pipeline.io.motion_fk import forward_kinematics
 from pipeline.track.cleanup import CleanConfig, clean_motion
 from pipeline.track.contacts import ContactConfig, detect_contacts, foot_slide
 
-JOINTS16 = ("Hips LeftUpLeg LeftLeg LeftFoot RightUpLeg RightLeg RightFoot Spine1 Neck Head LeftArm "
-            "LeftForeArm LeftHand RightArm RightForeArm RightHand").split()  # fmt: skip
+JOINTS16 = (
+    "Hips LeftUpLeg LeftLeg LeftFoot RightUpLeg RightLeg RightFoot Spine1 Neck Head LeftArm "
+    "LeftForeArm LeftHand RightArm RightForeArm RightHand"
+).split()
 VARIANTS = {
     "raw": None,
     "feet": CleanConfig(),
@@ -53,11 +55,16 @@ def measure(session: Path, out: Path) -> dict:
     g = gt.positions[:, gidx]
     fps = raw.fps
     true = {s: detect_contacts(g[:, JOINTS16.index(s)], fps) for s in ("LeftFoot", "RightFoot")}
-    rec = {"session": str(session), "out": str(out), "frames": int(raw.num_frames),
-           "true_contacts": {k: v for k, v in true.items()},
-           "gt_slide_mm": float(np.mean(np.concatenate([foot_slide(g[:, JOINTS16.index(s)], c)
-                                                        for s, c in true.items()]))),
-           "variants": {}}  # fmt: skip
+    rec = {
+        "session": str(session),
+        "out": str(out),
+        "frames": int(raw.num_frames),
+        "true_contacts": {k: v for k, v in true.items()},
+        "gt_slide_mm": float(
+            np.mean(np.concatenate([foot_slide(g[:, JOINTS16.index(s)], c) for s, c in true.items()]))
+        ),
+        "variants": {},
+    }
     for name, cfg in VARIANTS.items():
         if cfg is None:
             m, detected = raw, None
@@ -67,9 +74,13 @@ def measure(session: Path, out: Path) -> dict:
         p = _positions(m, JOINTS16)[: len(frames)]
         slides = np.concatenate([foot_slide(p[:, JOINTS16.index(s)], c) for s, c in true.items()])
         err = np.linalg.norm(p - g[: len(p)], axis=-1).mean(axis=1) * 1000
-        rec["variants"][name] = {"slide_mean_mm": float(slides.mean()), "slide_median_mm": float(np.median(slides)),
-                                 "slide_max_mm": float(slides.max()), "mpjpe_mm": float(err.mean()),
-                                 "detected_contacts": detected}  # fmt: skip
+        rec["variants"][name] = {
+            "slide_mean_mm": float(slides.mean()),
+            "slide_median_mm": float(np.median(slides)),
+            "slide_max_mm": float(slides.max()),
+            "mpjpe_mm": float(err.mean()),
+            "detected_contacts": detected,
+        }
     return rec
 
 
@@ -84,13 +95,17 @@ def main(argv=None) -> int:
         recs.append(measure(Path(s), Path(o)))
     for r in recs:
         n = sum(len(c) for c in r["true_contacts"].values())
-        print(f"\n{r['out']}: {r['frames']} frames, {n} true contacts, ground truth slides "
-              f"{r['gt_slide_mm']:.1f} mm per contact")  # fmt: skip
+        print(
+            f"\n{r['out']}: {r['frames']} frames, {n} true contacts, ground truth slides "
+            f"{r['gt_slide_mm']:.1f} mm per contact"
+        )
         print("| variant | slide mean (mm) | median | max | MPJPE (mm) | contacts detected |")
         print("|---|---|---|---|---|---|")
         for k, v in r["variants"].items():
-            print(f"| {k} | {v['slide_mean_mm']:.1f} | {v['slide_median_mm']:.1f} | {v['slide_max_mm']:.1f} | "
-                  f"{v['mpjpe_mm']:.1f} | {'' if v['detected_contacts'] is None else v['detected_contacts']} |")
+            print(
+                f"| {k} | {v['slide_mean_mm']:.1f} | {v['slide_median_mm']:.1f} | {v['slide_max_mm']:.1f} | "
+                f"{v['mpjpe_mm']:.1f} | {'' if v['detected_contacts'] is None else v['detected_contacts']} |"
+            )
     if args.json:
         args.json.write_text(json.dumps(recs, indent=1))
     return 0

@@ -20,6 +20,8 @@
 - :mod:`~pipeline.body.subject`: a subject's body from features, corrected by measurement (4.3.2.1);
   SUBJECT folders.
 - :mod:`~pipeline.body.proxy`: the decimated tracking proxy bound to the full surface, its UV atlas.
+- :mod:`~pipeline.body.rig_retarget`: a motion retargeted onto another rig (Rigify, Mixamo, MPFB2,
+  name maps in ``assets/rig_maps``), the A-pose / T-pose rest difference aligned per bone.
 - :mod:`~pipeline.body.loader`: ``load_body``: any SUBJECT folder (MakeHuman, capsule, needle) as a
   ``Body`` ready to pose.
 """

@@ -6,5 +6,9 @@
 - :mod:`~pipeline.track.export`: pose vectors -> BVH / ASF-AMC motion with identity rest orientations.
 - :mod:`~pipeline.track.outputs`: BVH, ASF/AMC, joints.csv, pose.npz, report.json, written atomically.
 - :mod:`~pipeline.track.overlay`: model contours over the images, energy / error plots per frame.
+- :mod:`~pipeline.track.contacts`: foot contacts from height and speed, pins, foot slide (mm).
+- :mod:`~pipeline.track.leg_ik`: analytic two-bone IK of the legs.
+- :mod:`~pipeline.track.smoothing`: zero-phase Butterworth low-pass of a motion's curves.
+- :mod:`~pipeline.track.cleanup`: ``mocap clean``: low-pass, then feet pinned by IK.
 - :mod:`~pipeline.track.run`: ``track_session``, the whole of ``mocap track`` as one function.
 """
