@@ -122,12 +122,19 @@ def test_mixamo_t_pose_rig_scaled_and_rotated_follows_the_walk(walk):
 
 def test_mpfb2_a_pose_rig_follows_the_walk(walk):
     target = _build("MPFB", _mpfb, 45.0)
+    target.pose.bones["finger1-1.L"].rotation_mode = "XYZ"
+    target.pose.bones["finger1-1.L"].rotation_euler = (0.5, 0.2, 0.0)  # a left-over pose: reset
     err = _apply_and_measure(walk, target, "mpfb2_default")
     _check(err, 21)
     # unmapped bones stay on their parent: the finger keeps pointing along the wrist
     bpy.context.scene.frame_set(FRAMES // 2)
     w, f = target.pose.bones["wrist.L"], target.pose.bones["finger1-1.L"]
     assert np.allclose(np.array(w.tail), np.array(f.head), atol=1e-5)
+    dw, df = (
+        np.array(w.tail - w.head, float),
+        np.array(f.tail - f.head, float),
+    )  # colinear at rest, so also posed
+    assert np.degrees(np.arccos(min(1.0, dw @ df / np.linalg.norm(dw) / np.linalg.norm(df)))) < 0.05
 
 
 def test_operator_refuses_a_rig_no_map_fits(walk):

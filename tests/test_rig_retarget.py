@@ -143,3 +143,41 @@ def test_target_object_transform_is_taken_out(walk):
 def test_name_map_needs_bones():
     with pytest.raises(InputError, match="lists no bones"):
         NameMap("x", "x", "", {})
+
+
+def test_worker_entry_matches_in_process(walk, tmp_path):
+    """``python -m pipeline.body.rig_retarget IN OUT`` (the add-on's path when Blender's Python lacks
+    the pipeline) gives the in-process result; bad input is one line and status 2."""
+    import os
+    import subprocess
+    import sys
+
+    from pipeline.body.rig_retarget import solve_arrays
+
+    target = target_rig(mixamo_name, 45.0)
+    arrays = {
+        "source_names": np.array(walk.names), "source_parents": walk.parents, "rest_heads": walk.rest_heads,
+        "rest_tails": walk.rest_tails, "positions": walk.positions[:10], "deltas": walk.deltas[:10],
+        "target_names": np.array(target.names), "target_parents": target.parents, "target_rest": target.rest,
+        "target_lengths": target.lengths, "target_world": np.eye(4), "map_name": np.array(""),
+    }  # fmt: skip
+    np.savez(tmp_path / "in.npz", **arrays)
+    env = dict(os.environ, PYTHONPATH=str(asset_path().parent))
+    cmd = [
+        sys.executable,
+        "-m",
+        "pipeline.body.rig_retarget",
+        str(tmp_path / "in.npz"),
+        str(tmp_path / "out.npz"),
+    ]
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, check=False)
+    assert proc.returncode == 0, proc.stderr
+    want = solve_arrays(arrays)
+    with np.load(tmp_path / "out.npz") as z:
+        np.testing.assert_allclose(z["basis"], want["basis"], atol=1e-12)
+        assert str(z["map_name"]) == "mixamo" and z["driven"].sum() == 21
+    arrays["map_name"] = np.array("nosuchrig")
+    np.savez(tmp_path / "in.npz", **arrays)
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, check=False)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().count("\n") == 0 and "unknown name map 'nosuchrig'" in proc.stderr

@@ -74,7 +74,7 @@ def apply_motion(
     else the scene's) onto ``target`` as a new action; returns it.
 
     Mapped bones get quaternion keys on every frame (the topmost mapped bone also location keys);
-    the other bones of the target are left as they are.
+    the other bones of the target are set to their rest pose relative to their parent.
     """
     if source is target:
         raise ValueError("choose a target rig other than the source armature")
@@ -108,6 +108,11 @@ def apply_motion(
     if target.animation_data is None:
         target.animation_data_create()
     target.animation_data.action = new
+    for i in set(range(len(names))) - set(driven.tolist()):  # bones without keys: at rest on their parent
+        pb = target.pose.bones[names[i]]
+        pb.location, pb.scale = (0.0, 0.0, 0.0), (1.0, 1.0, 1.0)
+        pb.rotation_quaternion, pb.rotation_euler = (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+        pb.rotation_axis_angle = (0.0, 0.0, 1.0, 0.0)
     for i in driven:
         pb = target.pose.bones[names[i]]
         pb.rotation_mode = "QUATERNION"
