@@ -11,10 +11,11 @@ import pytest
 pytestmark = pytest.mark.blender
 bpy = pytest.importorskip("bpy")
 
+from rig_helpers import humanoid  # noqa: E402
+
 import blender_addon  # noqa: E402
 from blender_addon.retarget import work  # noqa: E402
 from pipeline.core.resources import asset_path  # noqa: E402
-from tests.rig_helpers import humanoid  # noqa: E402
 
 FRAMES = 40  # of the demo walk's 120 fps frames
 TOL_DEG = 0.5

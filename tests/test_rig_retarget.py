@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from rig_helpers import bone_matrix, humanoid
+from shared_folder import SHARED_DATA, needs_shared
 
 from pipeline.body.rig_retarget import (
     NameMap,
@@ -19,7 +21,6 @@ from pipeline.body.rig_retarget import (
 from pipeline.core.errors import InputError
 from pipeline.core.resources import asset_path
 from pipeline.core.rotations import rotation_between
-from tests.rig_helpers import bone_matrix, humanoid
 
 MIXAMO = {"SpineMid": "Spine1", "Spine1": "Spine2", "LeftFinger": "LeftHandIndex1",
           "RightFinger": "RightHandIndex1"}  # fmt: skip
@@ -181,3 +182,18 @@ def test_worker_entry_matches_in_process(walk, tmp_path):
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env, check=False)
     assert proc.returncode == 2
     assert proc.stderr.strip().count("\n") == 0 and "unknown name map 'nosuchrig'" in proc.stderr
+
+
+@needs_shared("cmu/12_01.bvh")
+def test_full_cmu_12_01_onto_rigify_like_a_pose_rig():
+    """The whole CMU 12_01 walk (shared data) onto an A-pose rig named as Rigify's metarig."""
+    from blender_addon.rigdata import read_motion
+
+    rig = read_motion(str(SHARED_DATA / "cmu" / "12_01.bvh"))
+    src = SourceMotion(rig.names, rig.parents, rig.rest_heads, rig.rest_tails, rig.positions, rig.deltas())
+    rigify = {v: k for k, v in name_maps()["rigify_metarig"].bones.items()}
+    target = target_rig(lambda n: rigify.get(n, n), 45.0)
+    res = retarget(src, target, name_maps()["rigify_metarig"].resolve(target.names))
+    err = bone_direction_errors(res.pose, target, res, src)
+    assert len(err) == 21 and rig.n_frames > 100
+    assert max(float(e.max()) for e in err.values()) < 1e-6
