@@ -9,6 +9,7 @@ the preferences' Pipeline Python (``python -m pipeline.body.rig_retarget IN.npz 
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 
@@ -18,7 +19,6 @@ import numpy as np
 from .. import adapters, backend, preferences, rigdata
 
 AUTO = "AUTO"
-_LAST: dict[str, tuple] = {}  # target name -> (bone names, segments, source names, first frame)
 
 
 def map_items() -> list[tuple[str, str, str]]:
@@ -99,7 +99,6 @@ def apply_motion(
     basis = solved["basis"]
     driven = np.flatnonzero(solved["driven"])
     fs = frame_start or context.scene.frame_start
-    _LAST[target.name] = (names, solved["segments"], rig.names, fs)
     frames = fs + np.arange(rig.n_frames, dtype=np.float64)
     quats = rigdata.continuous_quaternions(
         rigdata.matrix_to_quaternion(rigdata.orthonormalise(basis[..., :3, :3]))
@@ -126,6 +125,14 @@ def apply_motion(
                                    frames, basis[:, i, k, 3])  # fmt: skip
     target["mocap_retargeted_from"] = source.name
     target["mocap_name_map"] = str(solved["map_name"])
+    # which source segment each driven bone follows: [bone, joint, tip joint or ""] (direction_errors)
+    target["mocap_segments"] = json.dumps(
+        [
+            [names[b], rig.names[j], rig.names[k] if k >= 0 else ""]
+            for b, (j, k) in enumerate(solved["segments"])
+            if j >= 0
+        ]
+    )
     if report is not None:
         report(
             {"INFO"},
@@ -143,19 +150,19 @@ def direction_errors(context: bpy.types.Context, source: bpy.types.Object, targe
     A source segment runs from the joint that drives the bone to the joint that drives the bone's
     next driven descendant, or along the joint's own bone for end bones.
     """
-    names, segments, src_names, _ = _LAST[target.name]
-    out = {names[b]: np.empty(len(frames)) for b in range(len(names)) if segments[b, 0] >= 0}
+    if "mocap_segments" not in target:
+        raise ValueError(f"{target.name} has no motion applied by Apply Motion to Rig")
+    segments = json.loads(target["mocap_segments"])
+    out = {bone: np.empty(len(frames)) for bone, _, _ in segments}
+    mt, ms = target.matrix_world, source.matrix_world
     for i, f in enumerate(frames):
         context.scene.frame_set(int(f))
-        for b, (j, k) in enumerate(segments):
-            if j < 0:
-                continue
-            pb = target.pose.bones[names[b]]
-            d_t = np.array(target.matrix_world @ pb.tail) - np.array(target.matrix_world @ pb.head)
-            sj = source.pose.bones[src_names[j]]
-            h = np.array(source.matrix_world @ sj.head)
-            tip = source.pose.bones[src_names[k]].head if k >= 0 else sj.tail
-            d_s = np.array(source.matrix_world @ tip) - h
+        for bone, joint, tip in segments:
+            pb = target.pose.bones[bone]
+            d_t = np.array(mt @ pb.tail) - np.array(mt @ pb.head)
+            sj = source.pose.bones[joint]
+            end = source.pose.bones[tip].head if tip else sj.tail
+            d_s = np.array(ms @ end) - np.array(ms @ sj.head)
             sin = np.linalg.norm(np.cross(d_t, d_s))
-            out[names[b]][i] = np.degrees(np.arctan2(sin, float(d_t @ d_s)))
+            out[bone][i] = np.degrees(np.arctan2(sin, float(d_t @ d_s)))
     return out
