@@ -7,25 +7,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-pytestmark = pytest.mark.blender
+pytestmark = [pytest.mark.blender, pytest.mark.usefixtures("addon")]
 bpy = pytest.importorskip("bpy")
 
-import blender_addon  # noqa: E402
+from addon_fixture import addon  # noqa: E402, F401
+
 from blender_addon import adapters  # noqa: E402
 from pipeline.core.resources import asset_path  # noqa: E402
 from pipeline.io.bvh import read_bvh, write_bvh  # noqa: E402
 from pipeline.io.motion import Motion  # noqa: E402
 from pipeline.track.contacts import detect_contacts, foot_slide  # noqa: E402
-
-
-@pytest.fixture(scope="module")
-def addon():
-    registered = hasattr(bpy.types.Scene, "mocap")
-    if not registered:
-        blender_addon.register()
-    yield
-    if not registered and hasattr(bpy.types.Scene, "mocap"):
-        blender_addon.unregister()
 
 
 def _slid_walk(path) -> None:
@@ -37,7 +28,7 @@ def _slid_walk(path) -> None:
     write_bvh(path, Motion(m.skeleton, v, m.frame_time * 4))
 
 
-def test_clean_clip_operator_pins_the_feet(addon, tmp_path):
+def test_clean_clip_operator_pins_the_feet(tmp_path):
     bpy.ops.wm.read_factory_settings(use_empty=True)
     _slid_walk(tmp_path / "slid.bvh")
     assert bpy.ops.mocap.import_bvh(filepath=str(tmp_path / "slid.bvh")) == {"FINISHED"}
@@ -66,6 +57,6 @@ def test_clean_clip_operator_pins_the_feet(addon, tmp_path):
     assert a.mean() < 0.25 * b.mean()
 
 
-def test_clean_clip_poll_says_why(addon):
+def test_clean_clip_poll_says_why():
     bpy.ops.wm.read_factory_settings(use_empty=True)
     assert not bpy.ops.mocap.clean_motion.poll()

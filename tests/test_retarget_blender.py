@@ -8,12 +8,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-pytestmark = pytest.mark.blender
+pytestmark = [pytest.mark.blender, pytest.mark.usefixtures("addon")]
 bpy = pytest.importorskip("bpy")
 
+from addon_fixture import addon  # noqa: E402, F401
 from rig_helpers import humanoid  # noqa: E402
 
-import blender_addon  # noqa: E402
 from blender_addon.retarget import work  # noqa: E402
 from pipeline.core.resources import asset_path  # noqa: E402
 
@@ -32,18 +32,8 @@ def _mpfb(n: str) -> str:
     return MPFB[n] if n in MPFB else MPFB[n.replace("Right", "Left")].replace(".L", ".R")
 
 
-@pytest.fixture(scope="module")
-def addon():
-    registered = hasattr(bpy.types.Scene, "mocap")
-    if not registered:
-        blender_addon.register()
-    yield
-    if not registered and hasattr(bpy.types.Scene, "mocap"):
-        blender_addon.unregister()
-
-
 @pytest.fixture
-def walk(addon):
+def walk():
     bpy.ops.wm.read_factory_settings(use_empty=True)
     res = bpy.ops.mocap.import_bvh(filepath=str(asset_path("demo", "walk_12_01.bvh")), file_frame_end=FRAMES)
     assert res == {"FINISHED"}
@@ -150,7 +140,7 @@ def test_operator_refuses_a_rig_no_map_fits(walk):
         bpy.ops.mocap.apply_motion_to_rig(source=walk.name, target=ob.name, name_map="AUTO")
 
 
-def test_tracker_a_pose_output_onto_a_t_pose_rig(addon, tmp_path):
+def test_tracker_a_pose_output_onto_a_t_pose_rig(tmp_path):
     """The real case: the tracker's BVH (MakeHuman-style A-pose rest, pipeline.track.export) of the
     demo walk, imported with the add-on, applied to a Mixamo-named T-pose rig."""
     from pipeline.body.limits import load_joint_limits
