@@ -2,8 +2,9 @@
 
 A thin adapter over the headless ``pipeline`` package (DESIGN.md section 2): the side bar's Mocap
 tab (3D view > N) has the sub-panels Session (calibrated cameras with their footage), Subject
-(shape space, feature sliders, automatic fit), Track (run the tracker in the background) and
-Import / Export (BVH and ASF/AMC, also in File > Import / Export). Settings live in ``scene.mocap``.
+(shape space, feature sliders, automatic fit), Track (run the tracker in the background),
+Import / Export (BVH and ASF/AMC, also in File > Import / Export), Retarget (apply the motion to a
+character rig) and Clean (foot contacts, low-pass). Settings live in ``scene.mocap``.
 """
 
 from __future__ import annotations
