@@ -227,7 +227,8 @@ def walk_session(tmp_path_factory):
 
 
 def test_floor_frame_recovers_a_known_tilt():
-    from pipeline.camera.align import floor_frame, rotation_between
+    from pipeline.camera.align import floor_frame
+    from pipeline.core.rotations import rotation_between
 
     rng = np.random.default_rng(0)
     feet = np.column_stack([rng.uniform(-1.5, 1.5, 40), rng.uniform(-1.5, 1.5, 40), rng.normal(0, 0.01, 40)])
@@ -246,8 +247,9 @@ def test_floor_frame_recovers_a_known_tilt():
 def test_calibration_align_puts_a_tilted_world_back_on_its_floor(walk_session, tmp_path):
     import shutil
 
-    from pipeline.camera.align import rotation_between, transform_calibration
+    from pipeline.camera.align import transform_calibration
     from pipeline.camera.calibration import write_calibration
+    from pipeline.core.rotations import rotation_between
 
     session = tmp_path / "session"
     shutil.copytree(walk_session, session)

@@ -20,6 +20,7 @@ import numpy as np
 from pipeline.camera.calibration import Calibration
 from pipeline.camera.model import Camera
 from pipeline.core.errors import InputError
+from pipeline.core.rotations import rotation_between
 
 # Feet spread over less than this (m) across the floor cannot fix a plane's tilt: the head-over-feet
 # direction is used for the up axis instead.
@@ -51,24 +52,6 @@ class FloorFrame:
     floor_offset_m: float
     method: str
     n_points: int
-
-
-def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The smallest rotation (3, 3) taking unit vector ``a`` to unit vector ``b`` (Rodrigues' formula)."""
-    a = a / np.linalg.norm(a)
-    b = b / np.linalg.norm(b)
-    axis = np.cross(a, b)
-    s, c = np.linalg.norm(axis), float(np.dot(a, b))
-    if s < 1e-12:
-        if c > 0:
-            return np.eye(3)
-        # opposite: a half turn about any axis perpendicular to a
-        perp = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
-        perp /= np.linalg.norm(perp)
-        return 2.0 * np.outer(perp, perp) - np.eye(3)
-    k = axis / s
-    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.eye(3) + s * K + (1.0 - c) * (K @ K)
 
 
 def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
