@@ -127,7 +127,8 @@ def test_optimiser_with_tangent_hook_finds_a_rotation():
         r = rotations.euler_to_matrix(x[:, :3], "ZXY")
         return np.sum((r - target) ** 2, axis=(1, 2)) + (x[:, 3] - 0.3) ** 2
 
-    res = CMAAnnealing(n_particles=60).run(energy, np.zeros(4), np.eye(4) * 0.3, budget=1200, rng=3,
+    # the first version: the thesis' velocity keeps a spread of ~sqrt(c_v) (cma_annealing docstring)
+    res = CMAAnnealing.first_version(60).run(energy, np.zeros(4), np.eye(4) * 0.3, budget=1200, rng=3,
                                            perturbation=TangentPerturbation(((0, 1, 2),)))
     assert res.energy < 1e-3
 

@@ -92,7 +92,11 @@ def test_converges_on_a_sphere(name):
     assert res.energy < {"pso": 1e-3, "cmaes": 1e-10}[name]
 
 
-def test_cma_annealing_beats_apf_in_the_tracking_regime():
+@pytest.mark.parametrize(("config", "factor"), [
+    (CMAAnnealing.first_version, 0.5),  # measured ratios 0.25 (sphere), 0.35 (ellipsoid)
+    (CMAAnnealing, 0.75),  # the thesis' reading: measured 0.24 and 0.63
+])
+def test_cma_annealing_beats_apf_in_the_tracking_regime(config, factor):
     """10 layers (the tracker's 200 x 10): the learnt covariance and the velocity make CMA-Annealing
     converge further than the annealed particle filter, whose final spread is fixed by its schedule."""
     d25 = 25
@@ -105,9 +109,9 @@ def test_cma_annealing_beats_apf_in_the_tracking_regime():
     for case, (f, x0, p0, n, limit) in cases.items():
         apf = np.median([AnnealedParticleFilter(n_particles=n).run(f, x0, p0, budget=10 * n, rng=s).energy
                         for s in range(5)])
-        ca = np.median([CMAAnnealing(n_particles=n).run(f, x0, p0, budget=10 * n, rng=s).energy
+        ca = np.median([config(n_particles=n).run(f, x0, p0, budget=10 * n, rng=s).energy
                         for s in range(5)])
-        assert ca < 0.5 * apf, f"{case}: CMA-Annealing {ca} vs APF {apf}"
+        assert ca < factor * apf, f"{case}: CMA-Annealing {ca} vs APF {apf}"
         assert ca < limit
 
 

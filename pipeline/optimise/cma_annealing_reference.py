@@ -1,6 +1,7 @@
 """Readable reference of CMA-Annealing (Alg. 9), particle by particle, for checking the fast version.
 
-Same algorithm, parameters and random-number consumption as
+Same algorithm, parameters (both readings: the thesis' and the first version's) and random-number
+consumption as
 :class:`pipeline.optimise.cma_annealing.CMAAnnealing` (whose docstring explains the steps), written
 with explicit loops and plain formulas: survival rate by bisection on ``lambda`` in linear space,
 weights as a loop, covariance updates as sums of outer products, systematic resampling as the
@@ -110,42 +111,58 @@ def cma_annealing_reference(
     mean_prev = np.array(x0, dtype=float)
     lambdas = []
     w = [1.0 / n] * n
+    cc, c1, cmu, cv = config.c_c, config.c_1, config.c_mu, config.c_v
     for m in range(n_layers):
-        energies = evaluate(x)
-        lam = find_lambda(energies, float(alphas[m]))
+        energies = evaluate(x)  # Alg. 9 step 2
+        lam = find_lambda(energies, float(alphas[m]))  # step 3, eq. 5.1.2
         lambdas.append(lam)
         finite = [e for e in energies if math.isfinite(e)]
         e_min = min(finite) if finite else 0.0
         raw = [math.exp(-lam * (e - e_min)) if math.isfinite(e) else 0.0 for e in energies]
         total = sum(raw)
-        w = [r / total for r in raw] if total > 0 else [1.0 / n] * n
+        w = [r / total for r in raw] if total > 0 else [1.0 / n] * n  # step 4, eq. 5.1.1
         if m == n_layers - 1 or evals >= budget:
             break
-        mean = sum(w[i] * x[i] for i in range(n))
-        mu_eff = 1.0 / sum(v * v for v in w)
-        p_c = (1 - config.c_c) * p_c + math.sqrt(config.c_c * (2 - config.c_c) * mu_eff) * (
-            mean - mean_prev) / math.sqrt(s)
+        mean = sum(w[i] * x[i] for i in range(n))  # step 6: x_bar_m = sum w_i x_i
         rank_mu = np.zeros((d, d))
-        for i in range(n):
-            y = (x[i] - mean_prev) / math.sqrt(s)
-            rank_mu += w[i] * np.outer(y, y)
-        P = (1 - config.c_1 - config.c_mu) * P + config.c_1 * np.outer(p_c, p_c) + config.c_mu * rank_mu
+        if config.learning == "thesis":
+            p_c = (1 - cc) * p_c + cc * (mean - mean_prev)
+            for i in range(n):
+                rank_mu += w[i] * np.outer(x[i] - mean, x[i] - mean)
+        else:  # the first version: scale-free, CMA-ES's path normalisation
+            mu_eff = 1.0 / sum(v * v for v in w)
+            p_c = (1 - cc) * p_c + math.sqrt(cc * (2 - cc) * mu_eff) * (mean - mean_prev) / math.sqrt(s)
+            for i in range(n):
+                y = (x[i] - mean_prev) / math.sqrt(s)
+                rank_mu += w[i] * np.outer(y, y)
+        P = (1 - c1 - cmu) * P + c1 * np.outer(p_c, p_c) + cmu * rank_mu
         P = 0.5 * (P + P.T)
-        s *= float(alphas[m])
-        parents = systematic_walk(w, rng.random())
+        if config.annealed_scale:
+            s *= float(alphas[m])  # prod_{j <= m} alpha_j
+        parents = systematic_walk(w, rng.random())  # step 5
+        r_b = rng.random(n) if config.velocity == "thesis" else None
         z = rng.standard_normal((n, d))
-        A = psd_sqrt(s * P)
+        A = psd_sqrt(s * P)  # step 7: delta ~ N(0, (prod alpha) P_m)
         new = []
         for i, k in enumerate(parents):
             xi = x[k]
-            d_mean = float(np.sum((mean - xi) ** 2))
-            d_best = float(np.sum((best_x - xi) ** 2))
-            if d_mean + d_best > 0:
-                a, b = d_best / (d_mean + d_best), d_mean / (d_mean + d_best)
+            if config.velocity == "thesis":
+                # step 8: attraction weakening with the squared distance; step 9
+                v = np.zeros(d)
+                for target, coef in ((mean, 1.0 - r_b[i]), (best_x, r_b[i])):
+                    dist2 = float(np.sum((target - xi) ** 2))
+                    if dist2 > 0:
+                        v += coef * (target - xi) / dist2
+                new.append(in_bounds(xi + (1 - cv) * (A @ z[i]) + cv * v))
             else:
-                a = b = 0.5
-            v = config.c_v * (a * (mean - xi) + b * (best_x - xi))
-            new.append(in_bounds(xi + v + A @ z[i]))
+                d_mean = float(np.sum((mean - xi) ** 2))
+                d_best = float(np.sum((best_x - xi) ** 2))
+                if d_mean + d_best > 0:
+                    a, b = d_best / (d_mean + d_best), d_mean / (d_mean + d_best)
+                else:
+                    a = b = 0.5
+                v = cv * (a * (mean - xi) + b * (best_x - xi))
+                new.append(in_bounds(xi + v + A @ z[i]))
         x = np.array(new)
         mean_prev = mean
     return {"x": best_x, "energy": best_e, "particles": x, "weights": np.array(w), "covariance": P,

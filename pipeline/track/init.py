@@ -311,7 +311,7 @@ def initialise(
             full[:, act] = x
             return lik(full)
 
-        res = CMAAnnealing(n_particles=config.particles).run(
+        res = CMAAnnealing.first_version(config.particles).run(  # its figures were tuned with it
             LayeredEnergy(_Adapter(energy_of, lik)),
             start[act],
             np.diag(sigma**2),
@@ -368,7 +368,7 @@ def initialise(
         span = shape.upper - shape.lower
         sigma = np.concatenate([0.15 * span, np.full(len(act), pose_sigma)])
         x0 = np.concatenate([features, pose[act]])
-        res = CMAAnnealing(n_particles=config.shape_particles).run(
+        res = CMAAnnealing.first_version(config.shape_particles).run(
             LayeredEnergy(_Adapter(energy_of, lik)), x0, np.diag(sigma**2),
             budget=config.shape_particles * config.shape_layers, bounds=Bounds(lo, hi), rng=rng,
         )  # fmt: skip
