@@ -18,7 +18,7 @@ def test_bench_optimisers_writes_the_issue_schema(tmp_path, capsys):
     rec = json.loads(js.read_text())
     assert set(rec["functions"]) == {"ackley", "rosenbrock"}
     for per in rec["functions"].values():
-        assert set(per) == {"apf", "pso", "cmaes", "pycma", "cma_annealing"}
+        assert set(per) == {"apf", "pso", "cmaes", "pycma", "cma_annealing", "cma_annealing_first"}
         for m in per.values():
             assert set(m) >= {"evals", "mean_best", "std_best", "final_mean", "final_std"}
             assert len(m["evals"]) == len(m["mean_best"]) == len(m["std_best"])
@@ -29,6 +29,23 @@ def test_bench_optimisers_writes_the_issue_schema(tmp_path, capsys):
     table = (out / "table.md").read_text()
     assert "| ackley" in table and "CMA-ES (pycma)" in table and "40 | 80 | 160" in table
     assert "CMA-Annealing" in capsys.readouterr().out
+
+
+def test_bench_layer_diagnostics_and_start_fraction(tmp_path):
+    out = tmp_path / "bench"
+    js = tmp_path / "r.json"
+    rc = main(["bench", "optimisers", "--runs", "2", "--evals", "400", "--dim", "3", "--functions", "griewank",
+               "--methods", "cma_annealing,cma_annealing_first", "--start-fraction", "0.1", "--layers",
+               "--out", str(out), "--json", str(js), "--no-overhead"])
+    assert rc == 0
+    rec = json.loads(js.read_text())
+    assert rec["settings"]["start_fraction"] == 0.1
+    for variant in rec["layers"]["griewank"].values():
+        assert len(variant["spread"]) == len(variant["layer_best"]) == 2  # 400 / 200 particles
+        assert variant["final_median"] <= variant["layer_best"][0]
+    assert (out / "layers_griewank_start0.1.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (out / "table_start0.1.md").exists() and (out / "griewank_start0.1.png").exists()
+    assert main(["bench", "optimisers", "--runs", "1", "--layers", "--no-overhead"]) == 2
 
 
 def test_bench_rejects_unknown_function(capsys):

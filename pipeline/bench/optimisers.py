@@ -12,10 +12,18 @@ Methods and their settings (fixed here so the table is reproducible):
 - ``pso``: particle swarm (Alg. 6), 40 particles x 100 iterations, inertia 0.9 -> 0.4, c_l = c_g = 2;
 - ``cmaes``: our CMA-ES (Alg. 8), default population (14 in 30-D);
 - ``pycma``: pycma's ``CMAEvolutionStrategy`` (defaults, ``bounds`` = the domain), ask/tell;
-- ``cma_annealing``: CMA-Annealing (Alg. 9), 200 particles x 20 layers, alpha 0.3 -> 1.
+- ``cma_annealing``: CMA-Annealing as Alg. 9 writes it, 200 particles x 20 layers, survival rate 0.5;
+- ``cma_annealing_first``: the first version's reading of Alg. 9 (``CMAAnnealing.first_version``),
+  200 x 20, survival rate 0.3 -> 1.
 
 ``--methods`` also takes every other method of the registry (:data:`pipeline.optimise.METHODS`, e.g.
-``pf``), run with its default parameters; labels come from the registry.
+``pf``), run with its default parameters; labels come from the registry. ``--start-fraction F`` draws
+the initial positions in the central fraction ``F`` of the domain and scales ``P0``'s deviation by
+``F`` (section 5.4.1 assumes a start near the optimum; the thesis does not give its start).
+
+``--layers`` (with ``--out``) also writes ``layers_<function>.png``: the weighted particle spread
+``sqrt(sum_i w_i ||x_i - x_bar||^2)`` and the best energy of each layer of CMA-Annealing and its
+variants (:data:`LAYER_VARIANTS`), median over the runs, to see why a variant stalls.
 
 Outputs: a markdown table of mean +- std of the best value after 1/4, 1/2 and all of the budget
 (1000, 2000, 4000), a convergence plot per function (mean best over runs, log scale) with
@@ -56,11 +64,23 @@ OPTIMISERS: dict[str, Optimiser] = {
     "pso": ParticleSwarm(n_particles=40),
     "cmaes": CMAES(),
     "cma_annealing": CMAAnnealing(n_particles=200),
+    "cma_annealing_first": CMAAnnealing.first_version(200),
+}
+# CMA-Annealing and one change at a time, for the per-layer diagnostics (``--layers``)
+LAYER_VARIANTS: dict[str, CMAAnnealing] = {
+    "as written (alpha 0.5, c_v 0.5)": CMAAnnealing(n_particles=200),
+    "no velocity (c_v = 0)": CMAAnnealing(n_particles=200, c_v=0.0),
+    "c_v = 0.1": CMAAnnealing(n_particles=200, c_v=0.1),
+    "no prod-alpha scale": CMAAnnealing(n_particles=200, annealed_scale=False),
+    "first version's velocity": CMAAnnealing(n_particles=200, velocity="blend"),
+    "first version": CMAAnnealing.first_version(200),
 }
 ORACLE = "pycma"
-METHODS = ("apf", "pso", "cmaes", ORACLE, "cma_annealing")  # the default --methods: pycma beside ours
+# the default --methods: pycma beside ours
+METHODS = ("apf", "pso", "cmaes", ORACLE, "cma_annealing", "cma_annealing_first")
 LABELS = {**{name: m.label for name, m in REGISTRY.items()},
-          "cmaes": "CMA-ES (ours)", ORACLE: "CMA-ES (pycma)"}
+          "cmaes": "CMA-ES (ours)", ORACLE: "CMA-ES (pycma)",
+          "cma_annealing_first": "CMA-Annealing (first version)"}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -72,6 +92,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--methods", default=",".join(METHODS), help="comma-separated subset")
     parser.add_argument("--out", metavar="DIR", help="write table.md and <function>.png here")
     parser.add_argument("--no-overhead", action="store_true", help="skip the per-layer overhead timing")
+    parser.add_argument("--start-fraction", type=float, default=1.0,
+                        help="start in this central fraction of the domain, P0 scaled alike (1)")
+    parser.add_argument("--layers", action="store_true",
+                        help="with --out: per-layer spread and energy of CMA-Annealing's variants")
 
 
 def _run_pycma(fn: BenchmarkFunction, x0: np.ndarray, sigma0: float, budget: int, seed: int) -> np.ndarray:
@@ -97,9 +121,10 @@ def _run_pycma(fn: BenchmarkFunction, x0: np.ndarray, sigma0: float, budget: int
     return counter.history()
 
 
-def _history(method: str, fn: BenchmarkFunction, x0: np.ndarray, budget: int, seed: int) -> np.ndarray:
+def _history(method: str, fn: BenchmarkFunction, x0: np.ndarray, budget: int, seed: int,
+             fraction: float = 1.0) -> np.ndarray:
     """(budget,) best-so-far energy per evaluation of one run (padded with its last value)."""
-    width = fn.high - fn.low
+    width = (fn.high - fn.low) * fraction
     if method == ORACLE:
         h = _run_pycma(fn, x0, width / 6.0, budget, seed)
     else:
@@ -112,6 +137,57 @@ def _history(method: str, fn: BenchmarkFunction, x0: np.ndarray, budget: int, se
     return h
 
 
+def _starts(fn: BenchmarkFunction, fi: int, runs: int, dim: int, seed: int, fraction: float) -> list:
+    """Run ``r``'s initial position: uniform in the central ``fraction`` of the domain."""
+    mid, half = 0.5 * (fn.low + fn.high), 0.5 * (fn.high - fn.low) * fraction
+    return [np.random.default_rng([seed, fi, r]).uniform(mid - half, mid + half, dim) for r in range(runs)]
+
+
+def layer_diagnostics(functions: list[str], runs: int, evals: int, dim: int, seed: int, fraction: float,
+                      out: Path) -> dict:
+    """Per-layer spread and best energy of :data:`LAYER_VARIANTS` (median over runs); PNGs in ``out``.
+
+    Returns ``{function: {variant: {"spread": [...], "layer_best": [...], "final_median": float}}}``.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    record: dict = {}
+    for fi, name in enumerate(functions):
+        fn = BENCHMARKS[name]
+        width = (fn.high - fn.low) * fraction
+        bounds = Bounds.box(fn.low, fn.high, dim)
+        P0 = np.eye(dim) * (width / 6.0) ** 2
+        starts = _starts(fn, fi, runs, dim, seed, fraction)
+        record[name] = {}
+        fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.2), dpi=100)
+        for label, opt in LAYER_VARIANTS.items():
+            res = [opt.run(fn, starts[r], P0, budget=evals, bounds=bounds, rng=seed * 7919 + r)
+                   for r in range(runs)]
+            spread = np.median([r.info["spread"] for r in res], axis=0)
+            best = np.median([r.info["layer_best"] for r in res], axis=0)
+            record[name][label] = {"spread": spread.tolist(), "layer_best": best.tolist(),
+                                   "final_median": float(np.median([r.energy for r in res]))}
+            layers = np.arange(1, spread.size + 1)
+            ax1.plot(layers, np.maximum(spread, 1e-300), label=label, lw=1.4)
+            ax2.plot(layers, np.maximum(best, 1e-300), label=label, lw=1.4)
+        for ax, what in ((ax1, "weighted particle spread"), (ax2, "best energy of the layer")):
+            ax.set_yscale("log")
+            ax.set_xlabel("layer")
+            ax.set_ylabel(f"{what} (median of {runs})")
+            ax.grid(True, which="both", alpha=0.3)
+        ax1.set_title(f"{name.capitalize()} {dim}-D: spread per layer")
+        ax2.set_title(f"{name.capitalize()} {dim}-D: energy per layer")
+        ax2.legend(fontsize=7)
+        fig.tight_layout()
+        suffix = "" if fraction == 1.0 else f"_start{fraction:g}"
+        atomic_save(out / f"layers_{name}{suffix}.png", lambda fh, f=fig: f.savefig(fh, format="png"))
+        plt.close(fig)
+    return record
+
+
 def benchmark(
     functions: list[str],
     methods: list[str],
@@ -120,6 +196,7 @@ def benchmark(
     dim: int,
     seed: int,
     progress: Callable[[str], None] | None = None,
+    fraction: float = 1.0,
 ) -> dict:
     """Run the benchmark; returns the JSON record's ``functions`` part plus timings."""
     grid = np.unique(np.r_[np.linspace(evals / 200, evals, 200).round().astype(int), evals // 4, evals // 2])
@@ -128,12 +205,12 @@ def benchmark(
     seconds: dict = {}
     for fi, name in enumerate(functions):
         fn = BENCHMARKS[name]
-        starts = [np.random.default_rng([seed, fi, r]).uniform(fn.low, fn.high, dim) for r in range(runs)]
+        starts = _starts(fn, fi, runs, dim, seed, fraction)
         out[name] = {}
         for mi, method in enumerate(methods):
             t = time.perf_counter()
             seeds = [seed * 1_000_003 + fi * 10_007 + r * 101 + mi + 1 for r in range(runs)]
-            hist = np.array([_history(method, fn, starts[r], evals, seeds[r]) for r in range(runs)])
+            hist = np.array([_history(method, fn, starts[r], evals, seeds[r], fraction) for r in range(runs)])
             seconds[f"{name}/{method}"] = time.perf_counter() - t
             at = hist[:, grid - 1]
             out[name][method] = {
@@ -167,7 +244,7 @@ def overhead(repeats: int = 200, n: int = 200, d: int = 25, layers: int = 10) ->
         trivial(rng.standard_normal((n, d)))
     energy_us = (time.perf_counter() - t) / (repeats * layers) * 1e6 - base_us
     result = {"n_particles": n, "dim": d, "layers": layers, "baseline_noise_us": base_us}
-    for name in OPTIMISERS:
+    for name in (m for m in OPTIMISERS if m in REGISTRY):
         opt = REGISTRY[name].make(n)  # N particles per layer / samples per generation, defaults otherwise
         reps = max(repeats // 10, 5)
         t = time.perf_counter()
@@ -225,17 +302,22 @@ def run(args: argparse.Namespace) -> dict:
         if f not in BENCHMARKS:
             raise InputError(f"unknown function {f!r}; choose from {', '.join(BENCHMARKS)}",
                              field="--functions")
-    known = (*REGISTRY, ORACLE)
+    known = tuple(dict.fromkeys((*REGISTRY, ORACLE, *OPTIMISERS)))
     for m in methods:
         if m not in known:
             raise InputError(f"unknown method {m!r}; choose from {', '.join(known)}", field="--methods")
     if args.runs < 1 or args.evals < 4 or args.dim < 2:
         raise InputError("need --runs >= 1, --evals >= 4 and --dim >= 2", field="--runs")
+    if not (0.0 < args.start_fraction <= 1.0):
+        raise InputError(f"must be in (0, 1], not {args.start_fraction}", field="--start-fraction")
+    if args.layers and not args.out:
+        raise InputError("--layers writes PNGs: give --out DIR", field="--layers")
 
     def say(msg: str) -> None:
         print(msg, file=sys.stderr, flush=True)
 
-    res = benchmark(functions, methods, args.runs, args.evals, args.dim, args.seed, progress=say)
+    res = benchmark(functions, methods, args.runs, args.evals, args.dim, args.seed, progress=say,
+                    fraction=args.start_fraction)
     table = _table(res["functions"], args.evals, args.runs, args.dim)
     over = {} if args.no_overhead else overhead()
     lines = [table]
@@ -243,24 +325,33 @@ def run(args: argparse.Namespace) -> dict:
         lines += ["", "Optimiser overhead per layer, N = 200, D = 25 (trivial energy), and as a multiple of "
                   "drawing the layer's (200, 25) Gaussian noise in the same run:", "",
                   "| method | us per layer | x noise draw |", "|---|---|---|"]
-        for m in OPTIMISERS:
+        for m in (m for m in OPTIMISERS if m in over):
             rec = over[m]
             lines.append(f"| {LABELS[m]} | {rec['us_per_layer']:.0f} | {rec['ratio_to_noise_draw']:.1f} |")
     report = "\n".join(lines) + "\n"
     print(report)
+    layers: dict = {}
     if args.out:
         out = Path(args.out)
-        with atomic_write(out / "table.md") as fh:
+        suffix = "" if args.start_fraction == 1.0 else f"_start{args.start_fraction:g}"
+        start = "" if args.start_fraction == 1.0 else f" --start-fraction {args.start_fraction:g}"
+        with atomic_write(out / f"table{suffix}.md") as fh:
             fh.write(f"# Optimiser benchmark (thesis section 5.4.3)\n\nGenerated by `mocap bench optimisers "
-                     f"--runs {args.runs} --evals {args.evals} --dim {args.dim} --seed {args.seed}`.\n\n")
+                     f"--runs {args.runs} --evals {args.evals} --dim {args.dim} --seed {args.seed}{start}`."
+                     "\n\n")
             fh.write(report)
         for name, per in res["functions"].items():
-            _plot(name, per, out / f"{name}.png", args.dim, args.runs)
+            _plot(name, per, out / f"{name}{suffix}.png", args.dim, args.runs)
+        if args.layers:
+            layers = layer_diagnostics(functions, args.runs, args.evals, args.dim, args.seed,
+                                       args.start_fraction, out)
     return {
         "functions": res["functions"],
         "settings": {"runs": args.runs, "evals": args.evals, "dim": args.dim, "seed": args.seed,
                      "domains": {f: [BENCHMARKS[f].low, BENCHMARKS[f].high] for f in functions},
-                     "P0": "((high - low) / 6)^2 I", "methods": {m: LABELS[m] for m in methods}},
+                     "P0": "((F (high - low)) / 6)^2 I", "start_fraction": args.start_fraction,
+                     "methods": {m: LABELS[m] for m in methods}},
         "seconds": res["seconds"],
         "overhead": over,
+        "layers": layers,
     }
