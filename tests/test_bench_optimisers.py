@@ -34,7 +34,8 @@ def test_bench_optimisers_writes_the_issue_schema(tmp_path, capsys):
 def test_bench_layer_diagnostics_and_start_fraction(tmp_path):
     out = tmp_path / "bench"
     js = tmp_path / "r.json"
-    rc = main(["bench", "optimisers", "--runs", "2", "--evals", "400", "--dim", "3", "--functions", "griewank",
+    rc = main(["bench", "optimisers", "--runs", "2", "--evals", "400", "--dim", "3",
+               "--functions", "griewank",
                "--methods", "cma_annealing,cma_annealing_first", "--start-fraction", "0.1", "--layers",
                "--out", str(out), "--json", str(js), "--no-overhead"])
     assert rc == 0

@@ -148,8 +148,9 @@ def test_registry_names_every_method_once_and_the_tracker_its_three():
         assert getattr(opt, method.population) == 7, f"{name}: make(7) did not set {method.population}"
         r = minimise(sphere, np.ones(3), np.eye(3) * 0.1, method=name, budget=60, rng=0)
         assert r.method == name and r.n_evals <= 60
-    assert set(METHODS) == {"pf", "apf", "pso", "cmaes", "cma_annealing"}
-    assert TRACKER_METHODS == ("cmaes", "cma_annealing", "apf"), "mocap track --optimiser changed its choices"
+    assert set(METHODS) == {"pf", "apf", "pso", "cmaes", "cma_annealing", "cma_annealing_first"}
+    assert TRACKER_METHODS == ("cmaes", "cma_annealing", "cma_annealing_first", "apf"), \
+        "mocap track --optimiser changed its choices"
 
 
 def test_the_track_command_offers_the_registry_s_tracker_methods():

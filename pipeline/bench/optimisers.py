@@ -79,8 +79,7 @@ ORACLE = "pycma"
 # the default --methods: pycma beside ours
 METHODS = ("apf", "pso", "cmaes", ORACLE, "cma_annealing", "cma_annealing_first")
 LABELS = {**{name: m.label for name, m in REGISTRY.items()},
-          "cmaes": "CMA-ES (ours)", ORACLE: "CMA-ES (pycma)",
-          "cma_annealing_first": "CMA-Annealing (first version)"}
+          "cmaes": "CMA-ES (ours)", ORACLE: "CMA-ES (pycma)"}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -3,7 +3,8 @@
 Configurations (thesis chapters 5-7, in the order the issue lists them):
 
 - ``apf_silhouette``       annealed particle filter (Alg. 5), relaxed silhouettes (6.1);
-- ``cma_silhouette``       CMA-Annealing (Alg. 9), relaxed silhouettes;
+- ``cma_silhouette``       CMA-Annealing (Alg. 9 as written), relaxed silhouettes;
+- ``cma1_silhouette``      CMA-Annealing as first read (``cma_annealing_first``), relaxed silhouettes;
 - ``cma_colour``           + colour: CIEDE2000 at sampled pixels (6.2);
 - ``cma_colour_mi``        + mutual information (6.3);
 - ``cma_gradual``          silhouettes + colour by gradual sampling (6.4);
@@ -34,6 +35,7 @@ DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "cmu"
 CONFIGS: dict[str, dict] = {
     "apf_silhouette": {"optimiser": "apf", "likelihoods": ("silhouette",)},
     "cma_silhouette": {"optimiser": "cma_annealing", "likelihoods": ("silhouette",)},
+    "cma1_silhouette": {"optimiser": "cma_annealing_first", "likelihoods": ("silhouette",)},
     "cma_colour": {"optimiser": "cma_annealing", "likelihoods": ("silhouette", "ciede2000")},
     "cma_colour_mi": {"optimiser": "cma_annealing", "likelihoods": ("silhouette", "ciede2000", "mi")},
     "cma_gradual": {"optimiser": "cma_annealing", "likelihoods": ("gradual", "ciede2000")},
@@ -44,7 +46,7 @@ CONFIGS: dict[str, dict] = {
     "cmaes_gradual": {"optimiser": "cmaes", "likelihoods": ("gradual", "ciede2000")},
     "cmaes_compressive": {"optimiser": "cmaes", "likelihoods": ("silhouette", "compressive")},
 }
-THESIS_CONFIGS = [name for name in CONFIGS if not name.startswith("cmaes_")]
+THESIS_CONFIGS = [name for name in CONFIGS if not name.startswith(("cmaes_", "cma1_"))]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -47,7 +47,7 @@ from pipeline.core.errors import InputError
 from pipeline.optimise.annealing import AnnealedParticleFilter, solve_lambda, survival_rate
 from pipeline.optimise.base import Energy, EnergyCounter, Optimiser, OptimiseResult
 from pipeline.optimise.bounds import Bounds
-from pipeline.optimise.cma_annealing import CMAAnnealing
+from pipeline.optimise.cma_annealing import CMAAnnealing, CMAAnnealingFirst
 from pipeline.optimise.cmaes import CMAES
 from pipeline.optimise.particle_filter import ParticleFilter
 from pipeline.optimise.perturbation import AdditivePerturbation, Perturbation, TangentPerturbation
@@ -87,6 +87,9 @@ METHODS: dict[str, Method] = {
     "cma_annealing": Method(CMAAnnealing, "CMA-Annealing",
                             "CMA-Annealing, annealing with a learnt covariance (Alg. 9)", "n_particles",
                             tracker=True),
+    "cma_annealing_first": Method(CMAAnnealingFirst, "CMA-Annealing (first version)",
+                                  "CMA-Annealing as first read (blend velocity, scale-free learning, "
+                                  "alpha 0.3 -> 1)", "n_particles", tracker=True),
     "apf": Method(AnnealedParticleFilter, "APF", "the annealed particle filter (Alg. 5)", "n_particles",
                   tracker=True),
     "pso": Method(ParticleSwarm, "PSO", "particle swarm optimisation (Alg. 6)", "n_particles", tracker=False),
@@ -127,6 +130,7 @@ __all__ = [
     "AnnealedParticleFilter",
     "Bounds",
     "CMAAnnealing",
+    "CMAAnnealingFirst",
     "EnergyCounter",
     "Method",
     "OptimiseResult",

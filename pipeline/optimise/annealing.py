@@ -15,9 +15,16 @@ Per layer ``m = 1 .. M`` (Alg. 5):
 The last layer only evaluates and weights, so a run costs exactly ``N M`` evaluations; ``M`` is
 ``ceil(budget / N)`` (a last partial layer evaluates only what the budget leaves).
 
-Choices where the thesis text is not at hand
---------------------------------------------
-- ``alpha`` is a constant 0.5 by default (Deutscher's usual value) or a per-layer sequence.
+Checked line by line against Alg. 5 and section 5.1.1: steps 1-6 as written, the survival rate fixed
+per run (``alpha_m = ... = alpha_1 = alpha_desired``, "survival rates are fixed") and
+``P_m = alpha_m P_{m-1} = (prod_{j<=m} alpha_j) P_0``, so the first perturbation is already
+``alpha_1 P_0``. The one difference: Alg. 5 perturbs after the last layer's resampling too; those
+particles would never be evaluated, so the last layer stops after weighting.
+
+Choices the text leaves open
+----------------------------
+- ``alpha`` is a constant 0.5 by default (Deutscher's usual value; the thesis gives none for Alg. 5)
+  or a per-layer sequence.
 - :func:`solve_lambda` works on ``d_i = (E_i - min E) / mean(E - min E)`` (shift and scale do not
   change the weights' shape; scaling makes ``lambda`` O(1)), in the variable ``u = log(lambda)``,
   on the log survival rate ``g(u) = 2 LSE(-lambda d) - log N - LSE(-2 lambda d)`` which decreases

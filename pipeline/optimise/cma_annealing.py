@@ -158,11 +158,9 @@ class CMAAnnealing(Optimiser):
         get_scheme(self.resampling)
 
     @classmethod
-    def first_version(cls, n_particles: int = 200, **overrides: object) -> CMAAnnealing:
+    def first_version(cls, n_particles: int = 200, **overrides: object) -> CMAAnnealingFirst:
         """The first version's reading of Alg. 9 (module docstring), e.g. for the initialisation."""
-        kw: dict = {"alpha": 0.3, "alpha_end": 1.0, "velocity": "blend", "learning": "scale_free",
-                    **overrides}
-        return cls(n_particles=n_particles, **kw)
+        return CMAAnnealingFirst(n_particles=n_particles, **overrides)
 
     def schedule(self, n_layers: int) -> np.ndarray:
         """(n_layers,) survival rate ``alpha_m`` of each layer."""
@@ -227,3 +225,15 @@ class CMAAnnealing(Optimiser):
         return p.result(x, w, P, self.name,
                         {"lambdas": np.array(lambdas), "alphas": alphas[: len(lambdas)], "scale": scale,
                          "spread": np.array(spread), "layer_best": np.array(layer_best)})
+
+
+@dataclass(frozen=True)
+class CMAAnnealingFirst(CMAAnnealing):
+    """The first version's reading of Alg. 9 (module docstring) as its own registry entry, so the
+    tracker and the benchmarks can run it by name; ``CMAAnnealingFirst() == first_version()``."""
+
+    alpha: float = 0.3
+    alpha_end: float | None = 1.0
+    velocity: str = "blend"
+    learning: str = "scale_free"
+    name: ClassVar[str] = "cma_annealing_first"

@@ -107,8 +107,8 @@ class TrackConfig:
     particles : particles per layer.
     layers : annealing layers per frame (evaluations per frame = particles x layers).
     likelihoods : names from :data:`pipeline.observe.likelihood.LIKELIHOODS`, summed with their weights.
-    optimiser : a name of :data:`OPTIMISERS`: ``"cmaes"`` (Alg. 8), ``"cma_annealing"`` (Alg. 9) or
-        ``"apf"`` (Alg. 5).
+    optimiser : a name of :data:`OPTIMISERS`: ``"cmaes"`` (Alg. 8), ``"cma_annealing"`` (Alg. 9 as
+        written), ``"cma_annealing_first"`` (Alg. 9 as first read) or ``"apf"`` (Alg. 5).
     popsize : CMA-ES population per generation (``cmaes``, and any method whose population is a
         ``popsize``; the budget stays particles x layers).
     temporal : ``"random_walk"`` or ``"constant_velocity"``.
