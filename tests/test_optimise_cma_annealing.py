@@ -16,19 +16,23 @@ from pipeline.optimise.resampling import systematic
 from pipeline.optimise.sampling import psd_sqrt
 
 
-@pytest.mark.parametrize(("fn", "bounds", "config"), [
-    (rosenbrock, None, CMAAnnealing(n_particles=25)),
-    (ackley, Bounds.box(-2.0, 2.0, 5), CMAAnnealing(n_particles=20, c_v=0.8, alpha=0.4, alpha_end=0.9)),
-    (sphere, None, CMAAnnealing(n_particles=20, annealed_scale=False, c_v=0.2)),
-    (rosenbrock, None, CMAAnnealing.first_version(25)),
-    (ackley, Bounds.box(-2.0, 2.0, 5), CMAAnnealing.first_version(20, c_v=0.8, alpha=0.4)),
-])
+@pytest.mark.parametrize(
+    ("fn", "bounds", "config"),
+    [
+        (rosenbrock, None, CMAAnnealing(n_particles=25)),
+        (ackley, Bounds.box(-2.0, 2.0, 5), CMAAnnealing(n_particles=20, c_v=0.8, alpha=0.4, alpha_end=0.9)),
+        (sphere, None, CMAAnnealing(n_particles=20, annealed_scale=False, c_v=0.2)),
+        (rosenbrock, None, CMAAnnealing.first_version(25)),
+        (ackley, Bounds.box(-2.0, 2.0, 5), CMAAnnealing.first_version(20, c_v=0.8, alpha=0.4)),
+    ],
+)
 def test_fast_equals_reference(fn, bounds, config):
     x0 = np.array([0.5, -1.0, 1.5, 0.2, -0.3])
     P0 = np.diag([0.3, 0.2, 0.1, 0.4, 0.2])
     fast = config.run(fn, x0, P0, budget=230, bounds=bounds, rng=np.random.default_rng(9))
-    ref = cma_annealing_reference(fn, x0, P0, budget=230, rng=np.random.default_rng(9), config=config,
-                                  bounds=bounds)
+    ref = cma_annealing_reference(
+        fn, x0, P0, budget=230, rng=np.random.default_rng(9), config=config, bounds=bounds
+    )
     np.testing.assert_allclose(fast.info["lambdas"], ref["lambdas"], rtol=1e-8)
     np.testing.assert_allclose(fast.particles, ref["particles"], rtol=1e-7, atol=1e-9)
     np.testing.assert_allclose(fast.weights, ref["weights"], rtol=1e-7, atol=1e-12)
@@ -55,8 +59,7 @@ def test_literal_update_equations_on_a_tiny_case():
     cfg = CMAAnnealing(n_particles=4, alpha=0.6)
     x0 = np.array([0.3, -0.2])
     carried = np.array([x0, [1.0, 0.5], [-0.4, 0.8], [0.6, -1.1]])
-    res = cfg.run(sphere, x0, np.zeros((2, 2)), budget=12, rng=5, particles=carried,
-                  weights=np.full(4, 0.25))
+    res = cfg.run(sphere, x0, np.zeros((2, 2)), budget=12, rng=5, particles=carried, weights=np.full(4, 0.25))
     # by hand, replaying the generator: the first layer is the carried set (P0 = 0, each parent once)
     rng = np.random.default_rng(5)
     assert systematic(np.full(4, 0.25), rng, 4).tolist() == [0, 1, 2, 3]
@@ -76,9 +79,17 @@ def test_literal_update_equations_on_a_tiny_case():
         x_hat = x[systematic(w, rng, 4)]
         r_b = rng.random(4)
         delta = rng.standard_normal((4, 2)) @ psd_sqrt(scale * P).T
-        v = np.array([(1 - r_b[i]) * (mean - x_hat[i]) / max(np.sum((mean - x_hat[i]) ** 2), 1e-300)
-                      + (r_b[i] * (best - x_hat[i]) / np.sum((best - x_hat[i]) ** 2)
-                         if np.any(best != x_hat[i]) else 0.0) for i in range(4)])
+        v = np.array(
+            [
+                (1 - r_b[i]) * (mean - x_hat[i]) / max(np.sum((mean - x_hat[i]) ** 2), 1e-300)
+                + (
+                    r_b[i] * (best - x_hat[i]) / np.sum((best - x_hat[i]) ** 2)
+                    if np.any(best != x_hat[i])
+                    else 0.0
+                )
+                for i in range(4)
+            ]
+        )
         x = x_hat + 0.5 * delta + 0.5 * v  # x = x_hat + (1 - c_v) delta + c_v v
         mean_prev = mean
     e = sphere(x)
@@ -107,22 +118,36 @@ def test_schedule_and_covariance_invariants():
     lin = CMAAnnealing(alpha=0.3, alpha_end=1.0)
     np.testing.assert_allclose(lin.schedule(10), np.linspace(0.3, 1.0, 10))
     assert CMAAnnealing(alphas=(0.5, 0.6)).schedule(4).tolist() == [0.5, 0.6, 0.6, 0.6]
-    assert CMAAnnealing(annealed_scale=False).run(sphere, np.ones(3), np.eye(3), budget=400,
-                                                  rng=0).info["scale"] == 1.0
+    assert (
+        CMAAnnealing(annealed_scale=False).run(sphere, np.ones(3), np.eye(3), budget=400, rng=0).info["scale"]
+        == 1.0
+    )
 
 
 def test_config_validation():
-    for kwargs, field in [({"c_1": 0.8, "c_mu": 0.5}, "c_mu"), ({"alpha": 0.0}, "alpha"),
-                          ({"alpha_end": 1.5}, "alpha_end"), ({"c_v": -1.0}, "c_v"), ({"c_v": 1.5}, "c_v"),
-                          ({"alphas": (0.5, 2.0)}, "alphas"), ({"n_particles": 1}, "n_particles"),
-                          ({"velocity": "pso"}, "velocity"), ({"learning": "x"}, "learning")]:
+    for kwargs, field in [
+        ({"c_1": 0.8, "c_mu": 0.5}, "c_mu"),
+        ({"alpha": 0.0}, "alpha"),
+        ({"alpha_end": 1.5}, "alpha_end"),
+        ({"c_v": -1.0}, "c_v"),
+        ({"c_v": 1.5}, "c_v"),
+        ({"alphas": (0.5, 2.0)}, "alphas"),
+        ({"n_particles": 1}, "n_particles"),
+        ({"velocity": "pso"}, "velocity"),
+        ({"learning": "x"}, "learning"),
+    ]:
         with pytest.raises(InputError, match=field):
             CMAAnnealing(**kwargs)
 
 
-@pytest.mark.parametrize(("name", "fn", "half", "limit"), [
-    ("ackley", ackley, 2.0, 0.5), ("griewank", griewank, 10.0, 0.07), ("sphere", sphere, 1.0, 5e-3),
-])
+@pytest.mark.parametrize(
+    ("name", "fn", "half", "limit"),
+    [
+        ("ackley", ackley, 2.0, 0.5),
+        ("griewank", griewank, 10.0, 0.07),
+        ("sphere", sphere, 1.0, 5e-3),
+    ],
+)
 def test_converges_on_small_benchmarks(name, fn, half, limit):
     """5-D, 50 x 20 from a start in the inner half of the domain: the literal version converges to
     the optimum's basin (measured medians: Ackley 0.2, Griewank 0.04, sphere 2e-3)."""
@@ -131,8 +156,9 @@ def test_converges_on_small_benchmarks(name, fn, half, limit):
     for s in range(3):
         x0 = np.random.default_rng(s).uniform(-half / 2, half / 2, d)
         start = float(fn(x0[None])[0])
-        res = CMAAnnealing(n_particles=50).run(fn, x0, np.eye(d) * (2 * half / 6) ** 2, budget=1000,
-                                               bounds=Bounds.box(-half, half, d), rng=s)
+        res = CMAAnnealing(n_particles=50).run(
+            fn, x0, np.eye(d) * (2 * half / 6) ** 2, budget=1000, bounds=Bounds.box(-half, half, d), rng=s
+        )
         assert res.energy < start
         out.append(res.energy)
     assert np.median(out) < limit, f"{name}: {out}"
