@@ -15,9 +15,9 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.body.kinematics import joint_positions
+from pipeline.body.loader import load_body
 from pipeline.evaluate.metrics import mpjpe
 from pipeline.io.joints_csv import read_joints_csv
-from pipeline.body.loader import load_body
 from pipeline.track.smooth import rts_smooth
 
 
