@@ -12,8 +12,9 @@ All take ``X : (N, D)`` and return ``(N,)`` float64; every one has its global mi
 - sphere ``sum x^2`` and ellipsoid ``sum 10^(6 (i - 1) / (D - 1)) x_i^2`` (no domain; CMA-ES oracle
   tests).
 
-The thesis' own domains are not at hand; these are the customary domains of these functions (the
-ones of the GA / PSO literature the thesis compares against) and are stated in the benchmark output.
+The domains of Ackley, Rastrigin and Griewank are the thesis' own (section 5.4.3 gives
+``(-32.768, 32.768)``, ``[-5.12, 5.12]`` and ``(-600, 600)``); it gives none for Rosenbrock, whose
+``[-2.048, 2.048]`` is the customary one. They are stated in the benchmark output.
 """
 
 from __future__ import annotations
