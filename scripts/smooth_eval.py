@@ -1,4 +1,4 @@
-"""Smooth tracked outputs offline (pipeline.track.smooth.rts_smooth) and compare MPJPE before / after.
+"""Smooth tracked outputs offline (pipeline.track.rts_smoother.rts_smooth) and compare MPJPE before / after.
 
     python scripts/smooth_eval.py OUT_DIR [OUT_DIR ...]
 
@@ -18,7 +18,7 @@ from pipeline.body.kinematics import joint_positions
 from pipeline.body.loader import load_body
 from pipeline.evaluate.metrics import mpjpe
 from pipeline.io.joints_csv import read_joints_csv
-from pipeline.track.smooth import rts_smooth
+from pipeline.track.rts_smoother import rts_smooth
 
 
 def evaluate(out: Path, spread_scale: float = 1.0) -> tuple[float, float, float, float]:

@@ -6,7 +6,7 @@ most trustworthy (``anchor``: e.g. the one with the lowest init energy, on the g
 forwards to the last frame and backwards to the first, both from the body's ``initial_pose`` (which
 must be the anchor's pose), each with its own carried particles and covariance; the two halves meet
 at the anchor, tracked once (by the forward pass). :func:`smooth_record` then runs the two-pass
-smoother of :mod:`pipeline.track.smooth` over the stitched trajectory, weighted by each frame's
+smoother of :mod:`pipeline.track.rts_smoother` over the stitched trajectory, weighted by each frame's
 particle spread.
 
 Choosing the anchor (running the initialisation on several frames) is the caller's part.
@@ -22,7 +22,7 @@ import numpy as np
 from pipeline.body.skeleton import BodySkeleton
 from pipeline.core.errors import InputError
 from pipeline.core.progress import Progress
-from pipeline.track.smooth import rts_smooth
+from pipeline.track.rts_smoother import rts_smooth
 from pipeline.track.tracker import Tracker, TrackRecord
 
 
@@ -63,7 +63,7 @@ def track_both_ways(
 
 
 def smooth_record(record: TrackRecord, skeleton: BodySkeleton, **options: object) -> TrackRecord:
-    """The record with its poses smoothed by :func:`pipeline.track.smooth.rts_smooth` (rotation DOFs
+    """The record with its poses smoothed by :func:`pipeline.track.rts_smoother.rts_smooth` (rotation DOFs
     unwrapped), the per-frame spread as the measurement noise; ``options`` go to ``rts_smooth``."""
     arr = record.arrays(skeleton.n_dofs)
     periodic = np.array([d.kind == "rotation" for d in skeleton.dofs])

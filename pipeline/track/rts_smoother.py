@@ -18,6 +18,10 @@ acceleration (1.4826 x the median absolute second difference), so fast motion is
 than flattened; a constant-velocity prior does not attenuate a steady swing the way a
 random-walk (constant-position) prior does. Angle DOFs (``periodic``) are unwrapped before and put
 back on their original branch after.
+
+Not to be confused with :mod:`pipeline.track.smoothing` (the clean-up's zero-phase Butterworth
+low-pass of a motion's curves): that one treats every frame alike, this one weights each frame by how
+sure the tracker was of it.
 """
 
 from __future__ import annotations

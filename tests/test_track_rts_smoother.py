@@ -1,4 +1,4 @@
-"""The spread-weighted RTS smoother (pipeline/track/smooth.py) on synthetic trajectories."""
+"""The spread-weighted RTS smoother (pipeline/track/rts_smoother.py) on synthetic trajectories."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from pipeline.core.errors import InputError
-from pipeline.track.smooth import robust_acceleration, rts_smooth
+from pipeline.track.rts_smoother import robust_acceleration, rts_smooth
 
 
 def _swing(n=90, amp=1.2, period=20.0):
