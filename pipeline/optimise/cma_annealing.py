@@ -46,8 +46,17 @@ The first version (``CMAAnnealing.first_version()``), kept as options
   ``p_c <- (1 - c_c) p_c + sqrt(c_c (2 - c_c) mu_eff) (x_bar_m - x_bar_{m-1}) / sqrt(s_m)``,
   ``P <- (1 - c_1 - c_mu) P + c_1 p_c p_c^T + c_mu sum_i w_i y_i y_i^T``.
 - ``alpha=0.3, alpha_end=1.0``: the linear survival-rate schedule 0.3 -> 1.
-Measured effect of each (30-D benchmark, tracking): benchmarks/optimisers/README.md. The
-initialisation (:mod:`pipeline.track.init`) keeps the first version, which its figures were tuned with.
+- (not in either version) ``annealed_scale=False``: perturb with ``P_m`` alone, without Alg. 9's
+  ``prod alpha_j`` on a covariance that selection already shrinks.
+
+Measured (benchmarks/optimisers/README.md, benchmarks/track/README.md): 30-D, 200 x 20, final best
+on Ackley / Griewank, mean of 30 runs: as written 19.6 / 430, first version 13.5 / 39.2,
+``annealed_scale=False`` 18.2 / 201 (medians), CMA-ES 8.8e-4 / 2.9e-3: the thesis' ~1e-7 is not
+reproduced. The velocity as written keeps the particle spread at about ``sqrt(c_v)`` in the units of
+``x`` (a particle at distance ``d`` moves ``c_v / d``); without it the doubly shrunk covariance
+freezes the swarm. Tracking (raster walk_A + jumps_A, 100 x 10, from truth): as written 40.8 mm,
+first version 36.1, CMA-ES 24.6, APF 53.0. The initialisation (:mod:`pipeline.track.init`) keeps the
+first version, which its figures were tuned with.
 
 Particle 0 of the first layer is ``x0`` itself (the carried best when tracking).
 :mod:`pipeline.optimise.cma_annealing_reference` is the same algorithm written particle by particle
