@@ -36,6 +36,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "bench": ("bench", "benchmarks: io, body, optimisers, render, likelihood, sessions, track"),
     "demo": ("demo", "run the whole pipeline on the shipped demo clip"),
     "calibration": ("calibration", "other tools' calibrations in (convert); floor and up axis (align)"),
+    "batch": ("batch", "many takes at once on Ray, from a manifest (embedded, or on a cluster)"),
 }
 
 log = logging.getLogger(__name__)

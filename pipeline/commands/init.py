@@ -30,15 +30,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0)
 
 
-def run(args: argparse.Namespace) -> int:
-    from pipeline.core.progress import ProgressBar
-    from pipeline.track.init import InitConfig, run_init
+def config_from_args(args: argparse.Namespace):
+    from pipeline.track.init import InitConfig
 
-    config = InitConfig(
+    return InitConfig(
         particles=args.particles, layers=args.layers, long_side=args.resolution,
         fit_shape=not args.no_shape, refine_evals=args.refine_evals, refine_restarts=args.refine_restarts,
         seed=args.seed,
     )  # fmt: skip
+
+
+def run(args: argparse.Namespace) -> int:
+    from pipeline.core.progress import ProgressBar
+    from pipeline.track.init import run_init
+
+    config = config_from_args(args)
     summary = run_init(
         args.session, args.out, frame=args.frame, body=args.body, config=config,
         shape_space=args.shape_space, calibration=args.calibration,
