@@ -1,5 +1,6 @@
 """``mocap batch`` (issue #18): manifest refusals, Ray in local mode, faults, resume, two nodes."""
 
+import argparse
 import json
 import os
 import shutil
@@ -95,13 +96,13 @@ def test_settings_are_the_track_options_and_takes_override_them(captures):
     # every long option of `mocap track` is a settings key, except what the batch sets itself
     from pipeline.commands import track
 
-    import argparse
-
     parser = argparse.ArgumentParser()
     track.add_arguments(parser)
     longs = {o[2:] for a in parser._actions for o in a.option_strings if o.startswith("--")}
     assert set(TRACK_OPTIONS) == longs - {"subject", "out", "resume", "help"}
-    body = '[[take]]\nsession = "cap/take*"\nperformer = "A"\nframes = "0:2"\ntemporal = "constant_velocity"\n'
+    body = (
+        '[[take]]\nsession = "cap/take*"\nperformer = "A"\nframes = "0:2"\ntemporal = "constant_velocity"\n'
+    )
     m = load_manifest(write_manifest(captures / "m.toml", body))
     assert [t.name for t in m.takes] == ["take01", "take02"]
     args = m.takes[1].track_args("S")
@@ -142,7 +143,9 @@ def test_the_batch_tracks_every_take_like_mocap_track(batch_run, captures, tmp_p
     assert rows["take01"]["status"] == rows["take02"]["status"] == "done"
     assert rows["take01"]["frames"] == 3 and rows["take01"]["mpjpe_mm"] > 0 and 0 < rows["take01"]["iou"] <= 1
     # the same take through track_session directly: the same files
-    ref = track_session(captures / "cap" / "take02", captures / "cap" / "take01" / "gt" / "subject", tmp_path, SMALL)
+    ref = track_session(
+        captures / "cap" / "take02", captures / "cap" / "take01" / "gt" / "subject", tmp_path, SMALL
+    )
     for name in OUTPUTS:
         assert (tmp_path / name).read_bytes() == (captures / "runs" / "take02" / name).read_bytes(), name
     assert rows["take02"]["mpjpe_mm"] == pytest.approx(ref["evaluation"]["mpjpe_mean_mm"])
@@ -240,7 +243,8 @@ def test_two_nodes_share_the_takes(captures, tmp_path):
         time.sleep(15)
         for name in ("take01", "take02"):
             shutil.copytree(captures / "cap" / name, tmp_path / "cap" / name)
-        body = '[performer.A]\nsubject = "cap/take01/gt/subject"\n[[take]]\nsession = "cap/take*"\nperformer = "A"\n'
+        body = '[performer.A]\nsubject = "cap/take01/gt/subject"\n'
+        body += '[[take]]\nsession = "cap/take*"\nperformer = "A"\n'
         manifest = write_manifest(tmp_path / "batch.toml", body)
         assert main(["batch", str(manifest), "--address", f"127.0.0.1:{port}"]) == 0
         report = json.loads((tmp_path / "runs" / "batch_report.json").read_text())
