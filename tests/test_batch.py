@@ -142,6 +142,9 @@ def test_the_batch_tracks_every_take_like_mocap_track(batch_run, captures, tmp_p
     rows = {r["take"]: r for r in report["takes"]}
     assert rows["take01"]["status"] == rows["take02"]["status"] == "done"
     assert rows["take01"]["frames"] == 3 and rows["take01"]["mpjpe_mm"] > 0 and 0 < rows["take01"]["iou"] <= 1
+    # each task ran its kernels on its declared CPU (cpus_per_task = 1), from a node-local numba cache
+    assert rows["take01"]["threads"] == rows["take02"]["threads"] == 1
+    assert "mocap-numba" in rows["take01"]["numba_cache"] or os.environ.get("NUMBA_CACHE_DIR")
     # the same take through track_session directly: the same files
     ref = track_session(
         captures / "cap" / "take02", captures / "cap" / "take01" / "gt" / "subject", tmp_path, SMALL
@@ -255,3 +258,36 @@ def test_two_nodes_share_the_takes(captures, tmp_path):
             if p is not None:
                 p.send_signal(signal.SIGTERM)
                 p.wait(timeout=60)
+        current = Path("/tmp/ray/ray_current_cluster")  # `ray start` leaves its address behind
+        if current.is_file() and current.read_text().strip().endswith(f":{port}"):
+            current.unlink()
+
+
+@pytest.mark.slow
+def test_ctrl_c_stops_cleanly_and_resume_finishes_the_same(tmp_path):
+    pytest.importorskip("ray")
+    for i, name in enumerate(("t1", "t2")):
+        tiny_take(tmp_path / "cap" / name, i, frames=6)
+    body = '[performer.A]\nsubject = "cap/t1/gt/subject"\n[[take]]\nsession = "cap/t*"\nperformer = "A"\n'
+    manifest = write_manifest(tmp_path / "batch.toml", body)
+    argv = [sys.executable, "-m", "pipeline", "--progress", "lines", "batch", str(manifest), "--workers", "1"]
+    proc = subprocess.Popen(argv, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True)  # fmt: skip
+    ckpt = tmp_path / "runs" / "t1" / "checkpoint.npz"
+    deadline = time.time() + 300
+    while time.time() < deadline and proc.poll() is None and not ckpt.is_file():
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in a terminal sends: the whole process group
+    out, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 130, out
+    assert "interrupted" in out.splitlines()[-1]
+    report = json.loads((tmp_path / "runs" / "batch_report.json").read_text())
+    assert report["interrupted"] and {r["status"] for r in report["takes"]} <= {"interrupted", "done"}
+    assert main(["batch", str(manifest), "--workers", "1", "--resume"]) == 0
+    rows = json.loads((tmp_path / "runs" / "batch_report.json").read_text())["takes"]
+    assert all(r["status"] in ("done", "skipped") for r in rows), rows
+    for name in ("t1", "t2"):
+        ref = tmp_path / f"ref_{name}"
+        track_session(tmp_path / "cap" / name, tmp_path / "cap" / "t1" / "gt" / "subject", ref, SMALL)
+        for f in OUTPUTS:
+            assert (ref / f).read_bytes() == (tmp_path / "runs" / name / f).read_bytes(), (name, f)

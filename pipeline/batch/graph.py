@@ -66,9 +66,12 @@ def connect(address: str | None, workers: int | None, *, verbose: bool = False) 
     common = dict(log_to_driver=verbose, logging_level=logging.INFO if verbose else logging.WARNING)
     try:
         if address:
+            if workers is not None:
+                log.warning("--workers is ignored with --address: the cluster's nodes declare their CPUs")
             ray.init(address=address, **common)
         else:
-            ray.init(
+            ray.init(  # "local": a new runtime even if `ray start` left a cluster address behind
+                address="local",
                 num_cpus=workers or os.cpu_count() or 1,
                 include_dashboard=False,
                 object_store_memory=OBJECT_STORE_BYTES,

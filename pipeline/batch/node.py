@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import hashlib
 import logging
 import os
 import tempfile
@@ -60,6 +61,17 @@ def limit_threads(cpus: int) -> None:
 
     cv2.setNumThreads(int(cpus))
     numba.set_num_threads(max(1, min(int(cpus), numba.config.NUMBA_NUM_THREADS)))
+
+
+def source_stamp() -> str:
+    """A short hash of the names and times of the pipeline's modules that use numba: numba recompiles a
+    kernel when its file changes, so a warm-up marker is valid only for the same stamp."""
+    root = Path(__file__).resolve().parents[1]
+    h = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        if path.parent.name != "batch" and "numba" in path.read_text(encoding="utf-8"):
+            h.update(f"{path.relative_to(root)}:{path.stat().st_mtime_ns}".encode())
+    return h.hexdigest()[:12]
 
 
 def warm_once(key: str, warm_up: Callable[[], None]) -> bool:

@@ -75,16 +75,15 @@ def init_performer(spec: PerformerSpec, session: str, cpus: int = 1) -> dict:
 
 
 def _warm_up(take: TakeSpec, subject: str) -> None:
-    """Track the take's first frame with a tiny budget and its likelihood: compiles its kernels."""
-    from pipeline.commands.track import config_from_args
-    from pipeline.track.run import track_session
+    """Track the take's first frame with a tiny budget and its likelihood, then evaluate it: compiles
+    the kernels the take's tasks use."""
+    from pipeline.commands.track import track_from_args
 
     args = take.track_args(subject)
-    args.particles, args.layers, args.popsize = 8, 2, 8
+    args.particles, args.layers, args.popsize, args.frames, args.overlay = 8, 2, 8, "0:1", False
     with tempfile.TemporaryDirectory(prefix="mocap-warm-") as tmp:
-        track_session(
-            args.session, subject, tmp, config_from_args(args), frames="0:1", calibration=args.calibration
-        )
+        args.out = Path(tmp)
+        track_from_args(args, resume=False)
         _evaluate(take, subject, Path(tmp))  # the silhouette kernels of the IoU
 
 
@@ -111,12 +110,11 @@ def track_take(
     try:
         _prepare(cpus)
         from pipeline import __version__
-        from pipeline.commands.track import config_from_args
-        from pipeline.track.run import track_session
+        from pipeline.commands.track import config_from_args, track_from_args
 
         args = take.track_args(subject["subject"])
         config = config_from_args(args)
-        key = f"{__version__}-{'+'.join(config.likelihoods)}-{config.optimiser}".replace("/", "_")
+        key = f"{__version__}-{node.source_stamp()}-{'+'.join(config.likelihoods)}-{config.optimiser}"
         warmed = node.warm_once(key, lambda: _warm_up(take, subject["subject"]))
 
         def bar(done: int, total: int, message: str = "") -> None:
@@ -125,21 +123,20 @@ def track_take(
 
         # the batch removed a stale checkpoint before the first attempt (unless --resume): resuming
         # here is what makes a retried task continue where the killed one stopped
-        report = track_session(
-            args.session,
-            args.subject,
-            args.out,
-            config,
-            frames=args.frames,
-            resume=True,
-            overlay=args.overlay,
-            calibration=args.calibration,
-            progress=bar,
-        )
+        report = track_from_args(args, bar, resume=True)
     except EXPECTED as exc:
         return {**base, "error": one_line(exc)}
+    import numba
+
     t = report["totals"]
-    return {**base, "frames": t["frames"], "seconds_per_frame": t["seconds_per_frame"], "warmed": warmed}
+    return {
+        **base,
+        "frames": t["frames"],
+        "seconds_per_frame": t["seconds_per_frame"],
+        "warmed": warmed,
+        "threads": numba.get_num_threads(),
+        "numba_cache": str(numba.config.CACHE_DIR),
+    }
 
 
 def evaluate_take(take: TakeSpec, subject: dict, tracked: dict, cpus: int = 1) -> dict:

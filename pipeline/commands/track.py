@@ -69,22 +69,28 @@ def config_from_args(args: argparse.Namespace):
     )
 
 
-def run(args: argparse.Namespace) -> int:
-    from pipeline.core.progress import ProgressBar
+def track_from_args(args: argparse.Namespace, progress=None, *, resume: bool | None = None) -> dict:
+    """``track_session`` with the parsed options (also used by ``mocap batch``); returns the report."""
     from pipeline.track.run import track_session
 
     config = config_from_args(args)  # refuse bad settings before opening anything
-    report = track_session(
+    return track_session(
         args.session,
         args.subject,
         args.out,
         config,
         frames=args.frames,
-        resume=args.resume,
+        resume=args.resume if resume is None else resume,
         overlay=args.overlay,
         calibration=args.calibration,
-        progress=ProgressBar("track", unit="frames"),
+        progress=progress,
     )
+
+
+def run(args: argparse.Namespace) -> int:
+    from pipeline.core.progress import ProgressBar
+
+    report = track_from_args(args, ProgressBar("track", unit="frames"))
     t = report["totals"]
     print(f"tracked {t['frames']} frames, {t['seconds_per_frame']:.2f} s per frame -> {args.out}/motion.bvh")
     if "silhouette_iou" in report:
