@@ -69,7 +69,7 @@ def captures(tmp_path_factory):
         ("", SETTINGS, "no [[take]]"),
         ('[[take]]\nsession = "cap/take01"\nperformer = "A"\n', {"likelihood": "magic"}, "likelihood"),
         ('[[take]]\nsession = "cap/take01"\nperformer = "A"\n', {"optimiser": "pso"}, "invalid choice"),
-        ('[[take]\nsession = "cap/take01"\n', SETTINGS, "invalid TOML"),
+        ('[[take]\nsession = "cap/take01"\n', SETTINGS, "not valid TOML"),
     ],
 )
 def test_a_bad_manifest_is_refused_in_one_line(captures, tmp_path, capsys, body, settings, message):

@@ -17,11 +17,11 @@ Shape (keys may grow, these stay)::
     frames = "0:120"                # optional per-take overrides of [settings]
 
 Relative paths are relative to the manifest's folder. Everything is checked here, before any work:
-the TOML itself, unknown keys (the option names come from the ``mocap track`` / ``mocap init``
-parsers, so a new option is accepted at once), every take's session folder, globs that match
-nothing, performers without a take, and each take's settings through the tracker's own
-:class:`~pipeline.track.tracker.TrackConfig`. A session whose *content* is bad (a broken calibration,
-missing frames) is not refused here: that take fails alone when it runs.
+the TOML itself (:func:`pipeline.core.text.read_toml`), unknown keys (the option names come from
+the ``mocap track`` / ``mocap init`` parsers, so a new option is accepted at once), every take's
+session folder, globs that match nothing, performers without a take, and each take's settings
+through the tracker's own :class:`~pipeline.track.tracker.TrackConfig`. A session whose *content*
+is bad (a broken calibration, missing frames) is not refused here: that take fails alone when it runs.
 """
 
 from __future__ import annotations
@@ -33,13 +33,13 @@ import hashlib
 import json
 import os
 import re
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from pipeline.commands import init as init_command
 from pipeline.commands import track as track_command
-from pipeline.core.errors import InputError, MissingInputError
+from pipeline.core.errors import InputError
+from pipeline.core.text import read_toml
 
 TOP_KEYS = ("output", "settings", "performer", "take", "cpus_per_task", "retries")
 TAKE_KEYS = ("session", "performer", "name")
@@ -227,13 +227,8 @@ def _paths_resolved(options: dict, known: dict, base: Path) -> dict:
 def load_manifest(path: str | os.PathLike) -> Manifest:
     """Read and validate ``batch.toml``; raises :class:`InputError` naming the file, line and key."""
     path = Path(path)
-    if not path.is_file():
-        raise MissingInputError("manifest not found", path=path)
-    text = path.read_text(encoding="utf-8")
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"invalid TOML: {exc}", path=path) from None
+    doc = read_toml(path, missing="manifest not found")  # the line of a TOML syntax error
+    text = path.read_text(encoding="utf-8")  # for the lines of bad keys
     base = path.resolve().parent
     for key in doc:
         if key not in TOP_KEYS:
