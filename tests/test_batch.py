@@ -119,6 +119,34 @@ def test_without_ray_the_command_says_what_to_install(captures, monkeypatch, cap
     assert err.endswith("pip install mocap-pipeline[batch]") and len(err.splitlines()) == 1
 
 
+def _warm_in_child(log: str) -> None:
+    from pipeline.batch.node import warm_once
+
+    def warm_up() -> None:
+        with open(log, "a") as fh:
+            fh.write(f"{os.getpid()}\n")
+        time.sleep(0.5)  # long enough for the other process to arrive while this one holds the lock
+
+    warm_once("test", warm_up)
+
+
+def test_the_warm_up_runs_once_per_node_however_many_workers_start(tmp_path, monkeypatch):
+    import multiprocessing
+
+    monkeypatch.setenv("MOCAP_NUMBA_CACHE", str(tmp_path / "node"))
+    log = tmp_path / "warm.log"
+    procs = [
+        multiprocessing.get_context("fork").Process(target=_warm_in_child, args=(str(log),)) for _ in range(3)
+    ]
+    for p in procs:
+        p.start()
+    for p in procs:
+        p.join(timeout=30)
+    assert [p.exitcode for p in procs] == [0, 0, 0]
+    assert len(log.read_text().split()) == 1  # one compiled, the others waited and found the marker
+    assert (tmp_path / "node" / "warm-test.done").is_file()
+
+
 # ---- Ray in local mode (2 CPUs) ---------------------------------------------------------------------
 
 
