@@ -156,7 +156,8 @@ def batch_run(captures):
     bad = captures / "cap" / "take03"  # a take whose input is bad: its calibration is missing
     shutil.copytree(captures / "cap" / "take01", bad)
     (bad / "calibration.toml").unlink()
-    body = '[performer.A]\nsubject = "cap/take01/gt/subject"\n'
+    # performer A's subject is fitted once (a tiny capsule init on take01) and serves all three takes
+    body = '[performer.A]\nbody = "capsule"\nparticles = 4\nlayers = 2\nrefine-evals = 0\nno-shape = true\n'
     body += '[[take]]\nsession = "cap/take*"\nperformer = "A"\n'
     manifest = write_manifest(captures / "batch.toml", body)
     t0 = time.perf_counter()
@@ -174,9 +175,9 @@ def test_the_batch_tracks_every_take_like_mocap_track(batch_run, captures, tmp_p
     assert rows["take01"]["threads"] == rows["take02"]["threads"] == 1
     assert "mocap-numba" in rows["take01"]["numba_cache"] or os.environ.get("NUMBA_CACHE_DIR")
     # the same take through track_session directly: the same files
-    ref = track_session(
-        captures / "cap" / "take02", captures / "cap" / "take01" / "gt" / "subject", tmp_path, SMALL
-    )
+    subject = captures / "runs" / "subjects" / "A"
+    assert json.loads((subject / "init" / "summary.json").read_text())["body"] == "capsule"
+    ref = track_session(captures / "cap" / "take02", subject, tmp_path, SMALL)
     for name in OUTPUTS:
         assert (tmp_path / name).read_bytes() == (captures / "runs" / "take02" / name).read_bytes(), name
     assert rows["take02"]["mpjpe_mm"] == pytest.approx(ref["evaluation"]["mpjpe_mean_mm"])
@@ -193,11 +194,13 @@ def test_a_bad_take_fails_alone_with_its_error(batch_run, captures, capsys):
 def test_resume_skips_finished_takes(batch_run, captures):
     manifest, _, first = batch_run
     before = (captures / "runs" / "take01" / "motion.bvh").stat().st_mtime_ns
+    fitted = (captures / "runs" / "subjects" / "A" / "init" / "summary.json").stat().st_mtime_ns
     assert main(["batch", str(manifest), "--workers", "2", "--resume"]) == 1  # take03 is still bad
     rows = {r["take"]: r for r in json.loads((captures / "runs" / "batch_report.json").read_text())["takes"]}
     assert rows["take01"]["status"] == rows["take02"]["status"] == "skipped"
     assert rows["take01"]["mpjpe_mm"] > 0  # the figures of the finished run are kept
     assert (captures / "runs" / "take01" / "motion.bvh").stat().st_mtime_ns == before
+    assert (captures / "runs" / "subjects" / "A" / "init" / "summary.json").stat().st_mtime_ns == fitted
 
 
 # ---- slow: a killed worker, two nodes ------------------------------------------------------------
