@@ -37,6 +37,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("demo", "run the whole pipeline on the shipped demo clip"),
     "export": ("export", "the tracked subject (skinned, textured, animated) as FBX or glTF, by Blender"),
     "calibration": ("calibration", "other tools' calibrations in (convert); floor and up axis (align)"),
+    "clean": ("clean", "clean a clip: feet pinned while in contact, optional low-pass filter"),
+    "batch": ("batch", "many takes at once on Ray, from a manifest (embedded, or on a cluster)"),
 }
 
 log = logging.getLogger(__name__)

@@ -127,7 +127,8 @@ def test_optimiser_with_tangent_hook_finds_a_rotation():
         r = rotations.euler_to_matrix(x[:, :3], "ZXY")
         return np.sum((r - target) ** 2, axis=(1, 2)) + (x[:, 3] - 0.3) ** 2
 
-    res = CMAAnnealing(n_particles=60).run(energy, np.zeros(4), np.eye(4) * 0.3, budget=1200, rng=3,
+    # the first version: the thesis' velocity keeps a spread of ~sqrt(c_v) (cma_annealing docstring)
+    res = CMAAnnealing.first_version(60).run(energy, np.zeros(4), np.eye(4) * 0.3, budget=1200, rng=3,
                                            perturbation=TangentPerturbation(((0, 1, 2),)))
     assert res.energy < 1e-3
 
@@ -147,8 +148,9 @@ def test_registry_names_every_method_once_and_the_tracker_its_three():
         assert getattr(opt, method.population) == 7, f"{name}: make(7) did not set {method.population}"
         r = minimise(sphere, np.ones(3), np.eye(3) * 0.1, method=name, budget=60, rng=0)
         assert r.method == name and r.n_evals <= 60
-    assert set(METHODS) == {"pf", "apf", "pso", "cmaes", "cma_annealing"}
-    assert TRACKER_METHODS == ("cmaes", "cma_annealing", "apf"), "mocap track --optimiser changed its choices"
+    assert set(METHODS) == {"pf", "apf", "pso", "cmaes", "cma_annealing", "cma_annealing_first"}
+    assert TRACKER_METHODS == ("cmaes", "cma_annealing", "cma_annealing_first", "apf"), \
+        "mocap track --optimiser changed its choices"
 
 
 def test_the_track_command_offers_the_registry_s_tracker_methods():
