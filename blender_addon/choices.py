@@ -20,6 +20,8 @@ log = logging.getLogger(__name__)
 FALLBACK_OPTIMISERS: tuple[tuple[str, str, str], ...] = (
     ("cmaes", "CMA-ES", "CMA-ES, the covariance matrix adaptation evolution strategy (Alg. 8)"),
     ("cma_annealing", "CMA-Annealing", "CMA-Annealing, annealing with a learnt covariance (Alg. 9)"),
+    ("cma_annealing_first", "CMA-Annealing (first version)",
+     "CMA-Annealing as first read (blend velocity, scale-free learning, alpha 0.3 -> 1)"),
     ("apf", "APF", "the annealed particle filter (Alg. 5)"),
 )
 # the likelihood names, in the registry's order (the first is the default)
