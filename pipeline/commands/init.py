@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from pipeline.observe import SILHOUETTE_SOURCES
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("session", type=Path, help="SESSION folder")
@@ -27,6 +29,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--shape-space", type=Path, help="shape_space.npz (default: the cached one)")
     parser.add_argument("--calibration", type=Path, help="calibration file if not SESSION/calibration.toml")
+    parser.add_argument(
+        "--silhouettes", choices=SILHOUETTE_SOURCES, default="auto",
+        help="auto: each camera's SESSION/masks where present, else its clean plate, else the temporal "
+        "median; masks: masks only; background: background subtraction only (default auto)",
+    )  # fmt: skip
     parser.add_argument("--seed", type=int, default=0)
 
 
@@ -37,7 +44,7 @@ def run(args: argparse.Namespace) -> int:
     config = InitConfig(
         particles=args.particles, layers=args.layers, long_side=args.resolution,
         fit_shape=not args.no_shape, refine_evals=args.refine_evals, refine_restarts=args.refine_restarts,
-        seed=args.seed,
+        seed=args.seed, silhouettes=args.silhouettes,
     )  # fmt: skip
     summary = run_init(
         args.session, args.out, frame=args.frame, body=args.body, config=config,

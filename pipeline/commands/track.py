@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from pipeline.observe import SILHOUETTE_SOURCES
 from pipeline.optimise import METHODS, TRACKER_METHODS
 
 
@@ -45,6 +46,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--resolution", type=int, default=320, help="longer image side for tracking (default 320)"
     )
+    parser.add_argument(
+        "--silhouettes", choices=SILHOUETTE_SOURCES, default="auto",
+        help="auto: each camera's SESSION/masks where present, else its clean plate, else the temporal "
+        "median; masks: masks only; background: background subtraction only (default auto)",
+    )  # fmt: skip
     parser.add_argument("--frames", default=":", help="A:B frame range, 0-based, B exclusive (default all)")
     parser.add_argument("--calibration", type=Path, help="calibration file if not SESSION/calibration.toml")
     parser.add_argument("--seed", type=int, default=0)
@@ -66,6 +72,7 @@ def config_from_args(args: argparse.Namespace):
         perturbation=args.perturbation,
         long_side=args.resolution,
         seed=args.seed,
+        silhouettes=args.silhouettes,
     )
 
 

@@ -8,6 +8,9 @@ Layout::
     SESSION/videos/<cam>.mp4        one video per camera (OpenCV / FFmpeg: mp4, avi, mov, mkv, webm);
                                     other names through ``videos={camera: path}``
     SESSION/background/<cam>.png    optional clean plate per camera
+    SESSION/masks/<cam>/000000.png  optional person masks per camera and frame (8-bit grey, > 127 =
+                                    person, the frame's size), from any source: ``mocap segment``, a
+                                    user's own segmenter, a green-screen key, Blender's compositor
     SESSION/gt/joints.csv           optional ground truth (synthetic sessions)
 
 ``<cam>`` is the camera's ``name`` in the calibration. Frames are decoded lazily and returned as
@@ -43,7 +46,8 @@ from pipeline.core.progress import Progress, report
 
 log = logging.getLogger(__name__)
 
-_RESERVED = {"videos", "background", "gt", "calibration"}
+_RESERVED = {"videos", "background", "gt", "calibration", "masks", "keypoints"}
+MASK_THRESHOLD = 127  # a mask pixel above this is the person
 
 
 @dataclass(frozen=True)
@@ -210,7 +214,8 @@ class Session:
       differ from the file's under ``allow_crop`` / ``allow_rescale``); ``file_calibration``: as read.
     - ``sources``: a :class:`FrameSource` per camera; ``n_frames``; ``fps`` (calibration
       metadata, else the videos', else None); ``background_paths``; ``gt_path``
-      (``gt/joints.csv`` or None).
+      (``gt/joints.csv`` or None); ``mask_paths``: per camera ``{frame: file}`` of
+      ``masks/<cam>/<frame:06d>.png``, or None where the camera has no masks folder.
     """
 
     def __init__(
@@ -225,6 +230,7 @@ class Session:
         gt_path: Path | None,
         fps: float | None,
         cache_frames: int = 32,
+        mask_paths: Sequence[Mapping[int, Path] | None] | None = None,
     ) -> None:
         self.root = root
         self.file_calibration = calibration
@@ -235,6 +241,9 @@ class Session:
         self.background_paths: tuple[Path | None, ...] = tuple(background_paths)
         self.gt_path = gt_path
         self.fps = fps
+        self.mask_paths: tuple[Mapping[int, Path] | None, ...] = (
+            tuple(mask_paths) if mask_paths is not None else (None,) * len(self.cameras)
+        )
         self.cache_frames = max(0, int(cache_frames))
         self._cache: OrderedDict[tuple[int, int], np.ndarray] = OrderedDict()
         self._videos: dict[int, _VideoReader] = {}
@@ -277,7 +286,9 @@ class Session:
         ------
         MissingInputError when the folder or calibration is missing; InputError naming the camera
         and file when a camera has no frames, frame sizes disagree with the calibration, a video
-        cannot be decoded, or a background plate has the wrong size.
+        cannot be decoded, or a background plate has the wrong size; InputError naming the file
+        and frame when a mask has the wrong size or a masks folder misses frames
+        (:func:`find_masks`).
         """
         root = Path(path)
         if not root.is_dir():
@@ -320,6 +331,7 @@ class Session:
         for cam in cameras:
             found = [root / "background" / f"{cam.name}{ext}" for ext in IMAGE_SUFFIXES]
             backgrounds.append(next((f for f in found if f.is_file()), None))
+        masks = [find_masks(root, cam, n_frames) for cam in cameras]
         gt = root / "gt" / "joints.csv"
         fps = calib.fps or next((s.fps for s in sources if s.fps), None)
         session = cls(
@@ -332,6 +344,7 @@ class Session:
             gt_path=gt if gt.is_file() else None,
             fps=fps,
             cache_frames=cache_frames,
+            mask_paths=masks,
         )
         log.info(
             "session %s: %d cameras, %d frames%s",
@@ -424,6 +437,41 @@ class Session:
     def backgrounds(self) -> list[np.ndarray | None]:
         return [self.background(c) for c in range(self.n_cameras)]
 
+    def has_masks(self, cam: int | str) -> bool:
+        """Whether camera ``cam`` has a ``masks/<cam>/`` folder."""
+        return self.mask_paths[self.camera_index(cam)] is not None
+
+    def check_masks(self, cam: int | str, frames: Sequence[int]) -> None:
+        """Refuse (InputError naming the file and frame) if camera ``cam`` lacks a mask of ``frames``."""
+        c = self.camera_index(cam)
+        paths = self.mask_paths[c]
+        folder = self.root / "masks" / self.cameras[c].name
+        if paths is None:
+            raise InputError(f"camera {self.cameras[c].name} has no masks folder", path=folder)
+        missing = [int(f) for f in frames if int(f) not in paths]
+        if missing:
+            more = f" (and {len(missing) - 1} more frames)" if len(missing) > 1 else ""
+            raise InputError(
+                f"frame {missing[0]}: mask missing{more}", path=folder / f"{missing[0]:06d}.png"
+            )
+
+    def mask(self, cam: int | str, index: int) -> np.ndarray:
+        """The person mask of frame ``index`` of camera ``cam`` as ``(H, W) bool`` (True = person)."""
+        c = self.camera_index(cam)
+        self.check_masks(c, [index])
+        path = self.mask_paths[c][index]  # type: ignore[index]
+        grey = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+        if grey is None:
+            raise InputError(f"frame {index}: cannot read mask (corrupt or unsupported file)", path=path)
+        want = self.cameras[c].size
+        if (grey.shape[1], grey.shape[0]) != want:
+            raise InputError(
+                f"frame {index}: mask is {grey.shape[1]}x{grey.shape[0]} but camera "
+                f"{self.cameras[c].name} frames are {want[0]}x{want[1]}",
+                path=path,
+            )
+        return grey > MASK_THRESHOLD
+
     # ------------------------------------------------------------------ lifetime
 
     def close(self) -> None:
@@ -514,6 +562,63 @@ def _warn_about_unused(root: Path, names: Sequence[str], used: set[Path]) -> Non
             "%s: %d frame source(s) match no calibrated camera (%s): the calibration has %d cameras %s",
             root, len(extra), ", ".join(sorted(f.name for f in extra)), len(names), list(names),
         )  # fmt: skip
+
+
+# ---------------------------------------------------------------------- masks
+
+
+def _image_size(path: Path) -> tuple[int, int] | None:
+    """(width, height) of an image file: from the PNG header (no decoding), else by decoding."""
+    with open(path, "rb") as fh:
+        head = fh.read(24)
+    if head[:8] == b"\x89PNG\r\n\x1a\n" and head[12:16] == b"IHDR":
+        return int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
+    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    return None if img is None else (int(img.shape[1]), int(img.shape[0]))
+
+
+def find_masks(root: Path, cam: Camera, n_frames: int) -> dict[int, Path] | None:
+    """The masks ``root/masks/<cam>/<frame:06d>.png`` of one camera, checked, or None without a folder.
+
+    Every mask must have the camera's frame size (read from the PNG header, so checking a clip costs
+    no decoding). A folder may cover part of the clip (``mocap segment --frames A:B``); the frames a
+    run needs are checked by :meth:`Session.check_masks`. Files whose name is not a frame number, or
+    a number past the clip, are logged and left out.
+
+    Raises
+    ------
+    InputError naming the file and frame for a mask of the wrong size or an unreadable one; naming
+    the folder when it holds no masks at all.
+    """
+    folder = root / "masks" / cam.name
+    if not folder.is_dir():
+        return None
+    found: dict[int, Path] = {}
+    ignored = []
+    for f in sorted(folder.iterdir(), key=lambda f: natural_key(f.name)):
+        if f.suffix.lower() not in IMAGE_SUFFIXES:
+            continue
+        if not f.stem.isdigit() or int(f.stem) >= n_frames:
+            ignored.append(f.name)
+            continue
+        frame = int(f.stem)
+        size = _image_size(f)
+        if size is None:
+            raise InputError(f"frame {frame}: cannot read mask (corrupt or unsupported file)", path=f)
+        if size != tuple(cam.size):
+            raise InputError(
+                f"frame {frame}: mask is {size[0]}x{size[1]} but camera {cam.name} frames are "
+                f"{cam.size[0]}x{cam.size[1]}",
+                path=f,
+            )
+        found[frame] = f
+    if ignored:
+        log.warning("%s: %d files are not masks of frames 0..%d (%s%s)", folder, len(ignored), n_frames - 1,
+                    ", ".join(ignored[:3]), ", ..." if len(ignored) > 3 else "")
+    if not found:
+        raise InputError(f"masks folder of camera {cam.name} holds no masks <frame:06d>.png", path=folder)
+    log.info("camera %s: masks of %d of %d frames", cam.name, len(found), n_frames)
+    return found
 
 
 # ---------------------------------------------------------------------- backgrounds

@@ -6,10 +6,27 @@ Conventions
 - Masks are ``(H, W)`` bool, ``True`` on the performer.
 
 Background subtraction (:func:`subtract_background`) compares each pixel with the clean plate (or the
-temporal median of the frames, :func:`temporal_median`) in CIELab. A pixel is *background* when its
-colour difference is below ``threshold``, or when it looks like a shadow or an illumination change:
-chroma (``a, b``) nearly unchanged (``|d(a, b)| <= chroma_tolerance``) while the lightness moved by
-at most ``shadow_lightness`` darker or ``highlight_lightness`` brighter. Morphological clean-up
+temporal median of the frames, :func:`temporal_median`) in CIELab. A pixel is *changed* when its
+colour difference exceeds the camera's threshold: ``threshold``, or ``noise_factor`` times the robust
+noise level of this frame's difference to the plate (:func:`difference_noise`), whichever is larger.
+A changed pixel is a *shadow* (or an illumination change), not the performer, by one of two rules
+(``shadow_rule``):
+
+- ``"texture"`` (default): the change must look like the plate seen under less (or more) light:
+  the lightness ratio ``(L + 16) / (L_bg + 16)`` within ``[shadow_ratio, highlight_ratio]`` and at
+  most ``shadow_lightness`` darker / ``highlight_lightness`` brighter, the chroma what that ratio
+  predicts from the plate's, or the plate's own
+  (``min(|ab - r ab_bg|, |ab - ab_bg|) <= chroma_tolerance``), and, where the plate has
+  texture (gradient energy over ``texture_snr`` times noise in a ``texture_window`` window), that
+  texture kept: the frame's lightness gradients, regressed on the plate's over the window, keep
+  at least ``texture_kept`` of the ratio's share of them. A shadow keeps the floor's texture; a
+  garment replaces it. Grey-on-grey legs fail one of these tests and stay. On a flat plate nothing in one view tells a shadow from a flat
+  garment of the same colour; :mod:`pipeline.observe.shadows` then asks the other views whether the
+  floor point behind the pixel is darkened there too (a shadow lies on the floor; a leg does not).
+- ``"lightness"``: the earlier rule, chroma within ``chroma_tolerance`` and ``L`` at most
+  ``shadow_lightness`` darker or ``highlight_lightness`` brighter (removes grey-on-grey garments).
+
+Morphological clean-up
 (:func:`clean_mask`) opens and closes with a small disc, drops small components and fills holes.
 :func:`smooth_silhouette` is the fast-marching outward-then-inward smoothing of fig. 6.2 a-c: the
 front moves ``radius`` pixels outward from the noisy silhouette (filling gaps and dents), then
@@ -32,35 +49,68 @@ from pipeline.observe.distance import inside_distance, outside_distance
 log = logging.getLogger(__name__)
 
 
+SHADOW_RULES = ("texture", "lightness")
+
+
 @dataclass(frozen=True)
 class BackgroundConfig:
     """Settings of :func:`subtract_background` (CIELab units).
 
     Attributes
     ----------
-    threshold : Lab distance above which a pixel is foreground (unless a shadow / highlight).
-    chroma_tolerance : largest change of ``(a, b)`` a shadow or illumination change may cause.
-    shadow_lightness : largest drop of ``L`` explained as a shadow.
+    threshold : smallest Lab distance above which a pixel is changed (foreground unless a shadow).
+    noise_factor : the threshold is at least this many robust noise levels of the frame-vs-plate
+        difference (:func:`difference_noise`), so a noisy camera gets a higher one (0 = fixed).
+    shadow_rule : ``"texture"`` (ratio, predicted chroma, kept texture) or ``"lightness"`` (the earlier
+        fixed darkening window).
+    chroma_tolerance : largest chroma departure a shadow or illumination change may cause.
+    shadow_lightness : largest drop of ``L`` explained as a shadow (0 = no shadows).
     highlight_lightness : largest rise of ``L`` explained as an illumination change.
+    shadow_ratio, highlight_ratio : range of ``(L + 16) / (L_bg + 16)`` a lighting change may cause
+        (``"texture"`` rule).
+    texture_window : side of the window (pixels, odd) of the gradient correlation.
+    texture_kept : on a textured plate a shadow keeps at least this share of the plate's gradients
+        (scaled by the lightness ratio; :func:`texture_kept`).
+    texture_snr : the plate counts as textured where its gradient energy exceeds this many times
+        (squared) that of the noise.
     open_radius, close_radius : radii (pixels) of the clean-up discs (0 = skip).
     min_area : components smaller than this many pixels are removed (0 = keep all).
     fill_holes : fill enclosed holes of the mask.
     """
 
-    threshold: float = 12.0
+    threshold: float = 10.0
+    noise_factor: float = 5.0
+    shadow_rule: str = "texture"
     chroma_tolerance: float = 6.0
     shadow_lightness: float = 35.0
     highlight_lightness: float = 15.0
+    shadow_ratio: float = 0.45
+    highlight_ratio: float = 1.2
+    texture_window: int = 7
+    texture_kept: float = 0.5
+    texture_snr: float = 3.0
     open_radius: int = 1
     close_radius: int = 2
     min_area: int = 50
     fill_holes: bool = True
 
     def __post_init__(self) -> None:
-        for name in ("threshold", "chroma_tolerance", "shadow_lightness", "highlight_lightness"):
+        for name in ("threshold", "noise_factor", "chroma_tolerance", "shadow_lightness",
+                     "highlight_lightness", "shadow_ratio", "texture_snr"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise InputError(f"must be finite and >= 0, got {v!r}", field=name)
+        if self.shadow_rule not in SHADOW_RULES:
+            raise InputError(f"must be one of {', '.join(SHADOW_RULES)}, not {self.shadow_rule!r}",
+                             field="shadow_rule")
+        if not (np.isfinite(self.highlight_ratio) and self.highlight_ratio >= 1.0 > self.shadow_ratio):
+            raise InputError(f"need shadow_ratio < 1 <= highlight_ratio, got {self.shadow_ratio}, "
+                             f"{self.highlight_ratio}", field="highlight_ratio")
+        if not 0.0 < self.texture_kept <= 1.0:
+            raise InputError(f"must be in (0, 1], got {self.texture_kept}", field="texture_kept")
+        if not (isinstance(self.texture_window, int | np.integer) and self.texture_window >= 3
+                and self.texture_window % 2 == 1):
+            raise InputError(f"must be an odd int >= 3, got {self.texture_window!r}", field="texture_window")
         for name in ("open_radius", "close_radius", "min_area"):
             v = getattr(self, name)
             if not (isinstance(v, int | np.integer) and v >= 0):
@@ -82,16 +132,122 @@ def temporal_median(frames: np.ndarray) -> np.ndarray:
     return np.median(frames, axis=0).astype(frames.dtype)
 
 
-def foreground_lab(image_lab: np.ndarray, background_lab: np.ndarray, config: BackgroundConfig) -> np.ndarray:
-    """Raw foreground mask from Lab images, with the shadow / illumination tolerance (no clean-up)."""
-    d = image_lab.astype(np.float32) - background_lab.astype(np.float32)
+@dataclass(frozen=True)
+class Classified:
+    """One view's pixels sorted by :func:`classify` (all ``(H, W)``).
+
+    Attributes
+    ----------
+    foreground : changed and not explained by lighting.
+    shadow : changed, explained as a shadow / illumination change.
+    unchanged : clearly the plate (difference under half the threshold).
+    threshold : the threshold used (Lab units); noise : the robust noise level of the difference.
+    """
+
+    foreground: np.ndarray
+    shadow: np.ndarray
+    unchanged: np.ndarray
+    threshold: float
+    noise: float
+
+    @property
+    def shadow_fraction(self) -> float:
+        """Share of the changed pixels the shadow rule took out of the silhouette."""
+        changed = int(self.foreground.sum() + self.shadow.sum())
+        return float(self.shadow.sum() / changed) if changed else 0.0
+
+
+def difference_noise(diff: np.ndarray) -> float:
+    """Robust noise level (Lab units) of a frame-vs-plate difference ``(H, W, 3)``: per channel
+    ``1.4826 MAD`` (the normal-consistent median absolute deviation; the performer covers a minority
+    of the pixels), the root mean square over the channels, at least 0.5."""
+    d = diff.reshape(-1, 3)
+    if len(d) > 40_000:  # a strided sample is as good for a median
+        d = d[:: len(d) // 20_000]
+    med = np.median(d, axis=0)
+    mad = 1.4826 * np.median(np.abs(d - med), axis=0)
+    return float(max(0.5, np.sqrt(np.mean(mad**2))))
+
+
+def _window_sum(x: np.ndarray, size: int) -> np.ndarray:
+    return cv2.boxFilter(x, cv2.CV_32F, (size, size), normalize=False, borderType=cv2.BORDER_REFLECT)
+
+
+def texture_kept(image_l: np.ndarray, background_l: np.ndarray, window: int
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """How much of the plate's texture a frame keeps, per pixel, and the plate's gradient energy.
+
+    The frame's lightness gradients ``gI`` are regressed on the plate's ``gB`` over a window:
+    ``beta = sum(gI . gB) / sum(|gB|^2)``. A shadow scales the texture (``beta`` near the lightness
+    ratio); a garment replaces it (``beta`` near 0). Unlike the normalised cross-correlation, the
+    regression is not pulled down by a shadow's own edge in the window (an edge uncorrelated with the
+    plate's texture adds to ``|gI|^2`` but not, on average, to ``gI . gB``).
+
+    Parameters
+    ----------
+    image_l, background_l : (H, W) float32 lightness.
+    window : odd window side, pixels.
+
+    Returns
+    -------
+    beta : (H, W) float32 regression coefficient.
+    energy : (H, W) float32 mean ``|gB|^2`` over the window (Sobel units).
+    """
+    gi = [cv2.Sobel(image_l, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(image_l, cv2.CV_32F, 0, 1, ksize=3)]
+    gb = [cv2.Sobel(background_l, cv2.CV_32F, 1, 0, ksize=3),
+          cv2.Sobel(background_l, cv2.CV_32F, 0, 1, ksize=3)]
+    sib = _window_sum(gi[0] * gb[0] + gi[1] * gb[1], window)
+    sbb = _window_sum(gb[0] * gb[0] + gb[1] * gb[1], window)
+    beta = sib / np.maximum(sbb, 1e-6)
+    return beta.astype(np.float32), (sbb / float(window * window)).astype(np.float32)
+
+
+def classify(image_lab: np.ndarray, background_lab: np.ndarray, config: BackgroundConfig) -> Classified:
+    """Sort one view's pixels into performer, shadow / lighting and plate (no clean-up, one view).
+
+    The ``"texture"`` rule (module docstring): a shadow scales the plate's lightness by a ratio
+    ``r = (L + 16) / (L_bg + 16)`` in ``[shadow_ratio, highlight_ratio]``, scales its chroma by the
+    same ratio (CIELab's cube root makes ``L + 16`` and ``(a, b)`` scale alike under a change of
+    illuminant intensity), and keeps its texture (gradient correlation) where it has any.
+    """
+    il = image_lab.astype(np.float32, copy=False)
+    bl = background_lab.astype(np.float32, copy=False)
+    d = il - bl
+    noise = difference_noise(d)
+    thr = max(config.threshold, config.noise_factor * noise)
     dist = np.sqrt(np.sum(d * d, axis=-1))
-    chroma = np.hypot(d[..., 1], d[..., 2])
+    changed = dist > thr
+    unchanged = dist <= 0.5 * thr
     dl = d[..., 0]
-    lighting = (chroma <= config.chroma_tolerance) & (dl >= -config.shadow_lightness) & (
-        dl <= config.highlight_lightness
-    )
-    return (dist > config.threshold) & ~lighting
+    if config.shadow_rule == "lightness":
+        chroma = np.hypot(d[..., 1], d[..., 2])
+        lighting = (chroma <= config.chroma_tolerance) & (dl >= -config.shadow_lightness) & (
+            dl <= config.highlight_lightness
+        )
+    else:
+        ratio = (il[..., 0] + 16.0) / (bl[..., 0] + 16.0)
+        predicted = bl[..., 1:] * ratio[..., None]  # the plate's chroma under the changed light
+        chroma = np.minimum(  # that, or kept as it was (cameras' tone curves sit between the two)
+            np.hypot(il[..., 1] - predicted[..., 0], il[..., 2] - predicted[..., 1]),
+            np.hypot(d[..., 1], d[..., 2]),
+        )
+        lighting = (
+            (ratio >= config.shadow_ratio) & (ratio <= config.highlight_ratio)
+            & (dl >= -config.shadow_lightness) & (dl <= config.highlight_lightness)
+            & (chroma <= max(config.chroma_tolerance, 2.0 * noise))
+        )  # fmt: skip
+        beta, energy = texture_kept(il[..., 0], bl[..., 0], config.texture_window)
+        # a 3x3 Sobel pair on white noise of std s has E|g|^2 = 24 s^2 (its taps' squares sum to 12)
+        textured = energy > (config.texture_snr**2) * 24.0 * noise**2
+        kept = beta / np.maximum(ratio, 1e-3)  # 1 for a shadow, 0 for a garment
+        lighting &= ~textured | (kept >= config.texture_kept)  # (a shadow's own edge may add more)
+    shadow = changed & lighting
+    return Classified(changed & ~lighting, shadow, unchanged, thr, noise)
+
+
+def foreground_lab(image_lab: np.ndarray, background_lab: np.ndarray, config: BackgroundConfig) -> np.ndarray:
+    """Raw foreground mask from Lab images, with the shadow / illumination rule (no clean-up)."""
+    return classify(image_lab, background_lab, config).foreground
 
 
 def _disc(radius: int) -> np.ndarray:

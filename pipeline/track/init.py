@@ -42,6 +42,7 @@ from pipeline.body.skeleton import load_skeleton
 from pipeline.camera.model import triangulate
 from pipeline.core.errors import InputError
 from pipeline.core.progress import Progress, report
+from pipeline.observe import SILHOUETTE_SOURCES
 from pipeline.observe.likelihood import make_likelihood
 from pipeline.observe.observations import FrameObservations, ObservationConfig, Observer
 from pipeline.optimise import CMAES, Bounds, CMAAnnealing
@@ -69,6 +70,7 @@ class InitConfig:
     long_side : image resolution (longer side) for the fit.
     fit_shape : run the shape stages.
     seed : random seed.
+    silhouettes : where the observed silhouettes come from (:data:`SILHOUETTE_SOURCES`).
     """
 
     particles: int = 60
@@ -83,8 +85,12 @@ class InitConfig:
     fit_shape: bool = True
     fit_energy: str = "xor"
     seed: int = 0
+    silhouettes: str = "auto"
 
     def __post_init__(self) -> None:
+        if self.silhouettes not in SILHOUETTE_SOURCES:
+            raise InputError(f"must be one of {', '.join(SILHOUETTE_SOURCES)}, not {self.silhouettes!r}",
+                             field="silhouettes")
         for name in ("particles", "layers", "shape_particles", "shape_layers"):
             if int(getattr(self, name)) < 2 and name.endswith("particles"):
                 raise InputError("need at least 2 particles", field=name)
@@ -551,7 +557,10 @@ def run_init(
         shape = CapsuleShape()
     else:
         raise InputError(f"body must be pca, capsule or needle, not {body!r}", field="--body")
-    observer = Observer(session, ObservationConfig(long_side=config.long_side))
+    observer = Observer(
+        session, ObservationConfig(long_side=config.long_side, silhouettes=config.silhouettes)
+    )
+    observer.check_frames([frame])
     out = Path(out)
     snaps = out / "init"
     snaps.mkdir(parents=True, exist_ok=True)
@@ -570,6 +579,7 @@ def run_init(
         "features": dict(zip(shape.names, map(float, result.features), strict=True)),
         "standing_height_m": float(verts[:, 2].max() - verts[:, 2].min()),
         "stages": result.stages,
+        "silhouettes": observer.silhouette_report(),
     }
     gt = Path(session_path) / "gt" / "subject.json"
     if gt.is_file():

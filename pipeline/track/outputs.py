@@ -55,6 +55,7 @@ def write_outputs(
             "beta": config.beta,
             "estimate": config.estimate,
             "long_side": config.long_side,
+            "silhouettes": config.silhouettes,
             "seed": config.seed,
         },
         "body": body.kind,

@@ -60,7 +60,10 @@ def track_session(
     if checkpoint.exists() and not resume:
         log.info("starting afresh: removing the old checkpoint %s", checkpoint)
         checkpoint.unlink()
-    observer = Observer(session, ObservationConfig(long_side=config.long_side))
+    observer = Observer(
+        session, ObservationConfig(long_side=config.long_side, silhouettes=config.silhouettes)
+    )
+    observer.check_frames(range(start, stop))
     model_colours = None
     if config.needs_colour and body.kind == "makehuman" and (Path(subject) / "texture.png").is_file():
         from pipeline.texture.model_colours import model_colours_lab  # the blended texture (#8)
@@ -84,6 +87,7 @@ def track_session(
         error_mm = res.per_frame_mm
     if overlay:
         extra["silhouette_iou"] = write_overlays(out, tracker, record, error_mm)
+    extra["silhouettes"] = observer.silhouette_report()
     return write_outputs(out, record, body, config, float(session.fps or 30.0), extra)
 
 
@@ -103,7 +107,7 @@ def write_overlays(out: Path, tracker: Tracker, record, error_mm: np.ndarray | N
     for k, f in enumerate(arr["frames"]):
         imgs = tracker.observer.images(int(f))
         model = model_silhouettes(verts[k], tracker.faces, tracker.observer.cameras)
-        observed = tracker.observer.masks(imgs)
+        observed = tracker.observer.masks(imgs, int(f))
         inter = (model & observed).reshape(len(model), -1).sum(1)
         union = (model | observed).reshape(len(model), -1).sum(1)
         ious.append(inter / np.maximum(union, 1))

@@ -44,6 +44,7 @@ from pipeline.body.loader import Body
 from pipeline.core.atomic import atomic_save
 from pipeline.core.errors import InputError
 from pipeline.core.progress import Progress, report
+from pipeline.observe import SILHOUETTE_SOURCES
 from pipeline.observe.likelihood import LIKELIHOODS, Likelihood, WeightedSum, make_likelihood
 from pipeline.observe.observations import Observer
 from pipeline.optimise import (
@@ -119,6 +120,9 @@ class TrackConfig:
     perturbation : ``"additive"`` (Gaussian noise on the angles) or ``"tangent"`` (3-DOF joints turned
         in the tangent space of their rotation, A.4.4).
     seed : random seed; frame ``t`` uses ``default_rng([seed, t])``.
+    silhouettes : where the observed silhouettes come from, one of
+        :data:`pipeline.observe.observations.SILHOUETTE_SOURCES` (``auto``: each camera's masks where
+        present, else its clean plate, else the temporal median).
     """
 
     particles: int = 200
@@ -133,8 +137,12 @@ class TrackConfig:
     long_side: int = 320
     perturbation: str = "additive"
     seed: int = 0
+    silhouettes: str = "auto"
 
     def __post_init__(self) -> None:
+        if self.silhouettes not in SILHOUETTE_SOURCES:
+            raise InputError(f"must be one of {', '.join(SILHOUETTE_SOURCES)}, not {self.silhouettes!r}",
+                             field="silhouettes")
         if not 2 <= self.particles <= 100_000:
             raise InputError(f"must be in [2, 100000], got {self.particles}", field="particles")
         if not 1 <= self.layers <= 1000:
