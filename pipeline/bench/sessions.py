@@ -1,8 +1,13 @@
 """``mocap bench sessions``: the fixed set of benchmark sessions (issue #6), rendered with Cycles and cached.
 
 Four sessions: a walk (CMU 12_01) and forward jumps with a turn (CMU 01_01, from frame 390 at 30 fps)
-performed by two MakeHuman subjects (A: 1.80 m, 80 kg, male; B: 1.62 m, 56 kg, female), filmed by the
+performed by two MakeHuman subjects (A: 1.80 m, 80 kg, male; B: 1.62 m, 56 kg, female); and three
+low-contrast variants (#15: ``walk_A_grey`` light grey-blue clothes on a light grey floor,
+``walk_B_beige`` beige on a light beige floor, ``jumps_A_dark`` dark on dark; see
+:data:`pipeline.synth.appearance.LOW_CONTRAST`), only rendered when named (``--only``) or with
+``--low-contrast``. All are filmed by the
 default 4-camera ring at 640x480, 60 frames at 30 fps, rendered by ``--renderer cycles`` (default)
+or ``raster`` (``--shadows``: with the key light's cast shadow, tag suffix ``_sh``)
 and cached in ``$MOCAP_CACHE/bench_sessions/<name>_<renderer>_<W>x<H>_f<frames>_s<samples>/``; a
 session already in the cache is reused, not rendered again. The tracking benchmarks (#7) read them.
 
@@ -38,6 +43,7 @@ class BenchSession:
     start: int
     subject: str
     seed: int
+    garments: str = "random"
 
 
 SUBJECTS = {
@@ -50,6 +56,12 @@ SESSIONS = (
     BenchSession("jumps_A", "01_01.bvh", 390, "A", 13),
     BenchSession("jumps_B", "01_01.bvh", 390, "B", 14),
 )
+LOW_CONTRAST_SESSIONS = (
+    BenchSession("walk_A_grey", "12_01.bvh", 0, "A", 21, "grey"),
+    BenchSession("walk_B_beige", "12_01.bvh", 0, "B", 22, "beige"),
+    BenchSession("jumps_A_dark", "01_01.bvh", 390, "A", 23, "dark"),
+)
+ALL_SESSIONS = SESSIONS + LOW_CONTRAST_SESSIONS
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -67,7 +79,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--samples", type=int, default=6, help="Cycles samples per pixel (default 6)")
     parser.add_argument("--cameras", type=int, default=4, help="cameras on the ring (default 4)")
     parser.add_argument("--only", default=None, help="comma-separated session names (default all: "
-                        + ",".join(s.name for s in SESSIONS) + ")")
+                        + ",".join(s.name for s in SESSIONS) + "; low-contrast: "
+                        + ",".join(s.name for s in LOW_CONTRAST_SESSIONS) + ")")
+    parser.add_argument("--low-contrast", action="store_true",
+                        help="add the low-contrast garment sessions to the default set")
+    parser.add_argument("--shadows", action="store_true",
+                        help="raster renderer: cast the key light's shadow on the floor")
     parser.add_argument("--force", action="store_true", help="render again even if cached")
     parser.add_argument("--data", type=Path, default=DATA, help="folder with the CMU clips")
     parser.add_argument("--shape-space", type=Path, default=None,
@@ -116,9 +133,31 @@ def _raster_seconds_per_image(session: Path, shown, frames: int) -> float:
     return (time.perf_counter() - t0) / (len(verts) * len(cams))
 
 
+def choose_sessions(args: argparse.Namespace) -> tuple[BenchSession, ...]:
+    """The sessions ``--only`` names (any of :data:`ALL_SESSIONS`), else the default set (plus the
+    low-contrast ones with ``--low-contrast``)."""
+    from pipeline.core.errors import InputError
+
+    if args.only:
+        names = [n.strip() for n in args.only.split(",") if n.strip()]
+        unknown = sorted(set(names) - {s.name for s in ALL_SESSIONS})
+        if unknown:
+            raise InputError(f"unknown session(s) {unknown}", field="--only")
+        return tuple(s for s in ALL_SESSIONS if s.name in names)
+    return ALL_SESSIONS if getattr(args, "low_contrast", False) else SESSIONS
+
+
+def session_tag(spec: BenchSession, args: argparse.Namespace) -> str:
+    """The cache folder name of a benchmark session under these settings."""
+    w, h = args.size
+    tag = f"{spec.name}_{args.renderer}_{w}x{h}_f{args.frames}"
+    tag += f"_s{args.samples}" if args.renderer == "cycles" else ""
+    tag += "_sh" if args.renderer == "raster" and getattr(args, "shadows", False) else ""
+    return tag
+
+
 def run(args: argparse.Namespace) -> dict:
     from pipeline.commands.synth import load_motion
-    from pipeline.core.errors import InputError
     from pipeline.core.progress import ProgressBar
     from pipeline.synth.cameras import RingRig
     from pipeline.synth.contact import write_contact_sheet
@@ -126,19 +165,11 @@ def run(args: argparse.Namespace) -> dict:
     from pipeline.synth.session import SynthConfig, make_session
 
     root = cache_root(args.cache)
-    chosen = SESSIONS
-    if args.only:
-        names = [n.strip() for n in args.only.split(",") if n.strip()]
-        unknown = sorted(set(names) - {s.name for s in SESSIONS})
-        if unknown:
-            raise InputError(f"unknown session(s) {unknown}", field="--only")
-        chosen = tuple(s for s in SESSIONS if s.name in names)
+    chosen = choose_sessions(args)
     w, h = args.size
     rows = []
     for spec in chosen:
-        tag = f"{spec.name}_{args.renderer}_{w}x{h}_f{args.frames}"
-        tag += f"_s{args.samples}" if args.renderer == "cycles" else ""
-        out = root / tag
+        out = root / session_tag(spec, args)
         body, shown = _subject(root, spec.subject, args.shape_space)
         cached = (out / "gt" / "subject.json").is_file() and not args.force
         t0 = time.perf_counter()
@@ -147,6 +178,7 @@ def run(args: argparse.Namespace) -> dict:
                 frames=args.frames, start=spec.start, fps=30.0,
                 rig=RingRig(count=args.cameras, size=(w, h)), renderer=args.renderer, seed=spec.seed,
                 cycles=CyclesSettings(samples=args.samples, alpha_frames=(0,)),
+                garments=spec.garments, shadows=bool(getattr(args, "shadows", False)),
             )
             make_session(
                 load_motion(args.data / spec.clip), out, body=body, render_body=shown, config=config,

@@ -1,4 +1,4 @@
-"""``mocap bench io|body|optimisers|render|likelihood|sessions|track [--json PATH]``."""
+"""``mocap bench io|body|optimisers|render|likelihood|sessions|silhouettes|track [--json PATH]``."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import sys
 
 from pipeline.core.atomic import atomic_write
 
-BENCHES = ("io", "body", "optimisers", "render", "likelihood", "sessions", "track", "needle")
+BENCHES = ("io", "body", "optimisers", "render", "likelihood", "sessions", "silhouettes", "track", "needle")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

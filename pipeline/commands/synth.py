@@ -41,6 +41,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--renderer", choices=["raster", "cycles"], default="raster")
     parser.add_argument("--samples", type=int, default=6, help="Cycles samples per pixel (default 6)")
+    parser.add_argument(
+        "--garments", default="random",
+        help="random (colours from the seed) or a low-contrast set on a floor of nearly its colour: "
+        "grey, beige, dark (pipeline.synth.appearance.GARMENT_SETS; default random)",
+    )  # fmt: skip
+    parser.add_argument("--shadows", action="store_true",
+                        help="raster renderer: cast the key light's shadow on the floor (Cycles always does)")
     parser.add_argument("--seed", type=int, default=0, help="colours, room, gains and noise (default 0)")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing SESSION folder")
 
@@ -97,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
 
     config = SynthConfig(
         frames=args.frames, start=args.start, fps=args.fps, rig=rig, renderer=args.renderer, seed=args.seed,
-        cycles=CyclesSettings(samples=args.samples),
+        cycles=CyclesSettings(samples=args.samples), garments=args.garments, shadows=args.shadows,
     )
     with tempfile.TemporaryDirectory() as work:
         body, shown = resolve_body(args.subject, args.body, Path(work))

@@ -20,9 +20,10 @@ A changed pixel is a *shadow* (or an illumination change), not the performer, by
   texture (gradient energy over ``texture_snr`` times noise in a ``texture_window`` window), that
   texture kept: the frame's lightness gradients, regressed on the plate's over the window, keep
   at least ``texture_kept`` of the ratio's share of them. A shadow keeps the floor's texture; a
-  garment replaces it. Grey-on-grey legs fail one of these tests and stay. On a flat plate nothing in one view tells a shadow from a flat
-  garment of the same colour; :mod:`pipeline.observe.shadows` then asks the other views whether the
-  floor point behind the pixel is darkened there too (a shadow lies on the floor; a leg does not).
+  garment replaces it. Grey-on-grey legs fail one of these tests and stay. On a flat plate nothing
+  in one view tells a shadow from a flat garment of the same colour; :mod:`pipeline.observe.shadows`
+  then asks the other views whether the floor point behind the pixel is darkened there too (a
+  shadow lies on the floor; a leg does not).
 - ``"lightness"``: the earlier rule, chroma within ``chroma_tolerance`` and ``L`` at most
   ``shadow_lightness`` darker or ``highlight_lightness`` brighter (removes grey-on-grey garments).
 

@@ -5,6 +5,13 @@ and that joint's garment (shirt on the torso and upper arms, trousers on the pel
 the feet, skin on the neck, face, forearms and hands, hair on the top and back of the head). The shirt
 carries horizontal stripes and the trousers a faint vertical seam pattern, so that colour likelihoods
 and texture blending (#8) have structure to lock on to, not only flat patches.
+
+Garment sets (:data:`GARMENT_SETS`): ``random`` draws the colours from the seed; the low-contrast
+sets of :data:`LOW_CONTRAST` (``grey``: light grey-blue clothes on a light grey floor, ``beige``:
+beige on a light beige floor, ``dark``: dark on dark) fix the clothes *and* the floor they stand on
+(both renderers take the floor from :func:`floor_colours`), so that the benchmark sees performers
+whose clothes differ from the floor by little more than shading, the case a darkening-only shadow
+rule deletes.
 """
 
 from __future__ import annotations
@@ -15,6 +22,7 @@ import numpy as np
 
 from pipeline.body.mesh import BodyMesh
 from pipeline.body.skeleton import BodySkeleton
+from pipeline.core.errors import InputError
 from pipeline.core.validate import as_rng
 
 GARMENTS = ("skin", "hair", "shirt", "trousers", "shoes")
@@ -50,6 +58,45 @@ JOINT_GARMENT = {
 
 SKIN_TONES = np.array([[0.96, 0.80, 0.69], [0.88, 0.67, 0.52], [0.70, 0.50, 0.36], [0.45, 0.31, 0.22]])
 HAIR = np.array([[0.10, 0.07, 0.05], [0.35, 0.22, 0.12], [0.75, 0.60, 0.35], [0.20, 0.20, 0.20]])
+
+
+@dataclass(frozen=True)
+class Palette:
+    """A fixed low-contrast outfit and the floor under it (display sRGB in [0, 1]).
+
+    Attributes
+    ----------
+    floor : the two checker tile colours of the floor.
+    shirt, trousers, shoes : garment base colours (skin and hair are still drawn from the seed).
+    """
+
+    floor: tuple[tuple[float, float, float], tuple[float, float, float]]
+    shirt: tuple[float, float, float]
+    trousers: tuple[float, float, float]
+    shoes: tuple[float, float, float]
+
+
+LOW_CONTRAST = {
+    "grey": Palette(((0.62, 0.62, 0.63), (0.57, 0.57, 0.58)), (0.64, 0.64, 0.66), (0.58, 0.60, 0.65),
+                    (0.50, 0.50, 0.52)),
+    "beige": Palette(((0.80, 0.72, 0.60), (0.75, 0.68, 0.57)), (0.84, 0.77, 0.66), (0.78, 0.69, 0.56),
+                     (0.70, 0.62, 0.50)),
+    "dark": Palette(((0.13, 0.13, 0.14), (0.11, 0.11, 0.12)), (0.13, 0.13, 0.15), (0.11, 0.11, 0.13),
+                    (0.08, 0.08, 0.08)),
+}
+GARMENT_SETS = ("random", *LOW_CONTRAST)
+
+
+def floor_colours(garments: str) -> np.ndarray | None:
+    """(2, 3) floor tile colours a garment set fixes, or None (``random``: the room's own)."""
+    check_garments(garments)
+    palette = LOW_CONTRAST.get(garments)
+    return None if palette is None else np.asarray(palette.floor, dtype=np.float64)
+
+
+def check_garments(garments: str) -> None:
+    if garments not in GARMENT_SETS:
+        raise InputError(f"must be one of {', '.join(GARMENT_SETS)}, not {garments!r}", field="garments")
 
 
 @dataclass(frozen=True)
@@ -100,9 +147,15 @@ def garment_labels(mesh: BodyMesh, skeleton: BodySkeleton) -> np.ndarray:
 
 
 def make_appearance(
-    mesh: BodyMesh, skeleton: BodySkeleton, rng: np.random.Generator | int | None = None
+    mesh: BodyMesh, skeleton: BodySkeleton, rng: np.random.Generator | int | None = None,
+    garments: str = "random",
 ) -> Appearance:
-    """Draw clothing colours for a performer; the same seed gives the same colours."""
+    """Clothing colours for a performer; the same seed gives the same colours.
+
+    ``garments``: one of :data:`GARMENT_SETS`; a low-contrast set replaces the drawn shirt, trousers
+    and shoes (the seed is drawn from all the same, so skin, hair and what follows stay as they are).
+    """
+    check_garments(garments)
     rng = as_rng(rng)
     lab = garment_labels(mesh, skeleton)
     rest_vertices = mesh.vertices
@@ -116,6 +169,10 @@ def make_appearance(
         "trousers": trousers,
         "shoes": shoes,
     }
+    if garments in LOW_CONTRAST:
+        palette = LOW_CONTRAST[garments]
+        base.update(shirt=np.asarray(palette.shirt), trousers=np.asarray(palette.trousers),
+                    shoes=np.asarray(palette.shoes))
     rgb = np.array([base[GARMENTS[g]] for g in lab], dtype=np.float64)
     z = rest_vertices[:, 2]
     stripe = (np.sin(2 * np.pi * z / 0.09) > 0.4) & (lab == GARMENTS.index("shirt"))

@@ -82,10 +82,13 @@ def cycles_available() -> bool:
     return bpy_available()
 
 
-def room_colours(rng: np.random.Generator | int | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Floor tile colours (2, 3) and wall tints (4, 3), display sRGB, drawn like the raster room's."""
+def room_colours(rng: np.random.Generator | int | None = None, floor: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Floor tile colours (2, 3) and wall tints (4, 3), display sRGB, drawn like the raster room's
+    (``floor``: tile colours instead of the drawn ones, the draws made all the same)."""
     rng = as_rng(rng)
-    floor = np.array([[0.58, 0.56, 0.52], [0.40, 0.40, 0.42]]) * rng.uniform(0.9, 1.1, size=(2, 1))
+    drawn = np.array([[0.58, 0.56, 0.52], [0.40, 0.40, 0.42]]) * rng.uniform(0.9, 1.1, size=(2, 1))
+    floor = drawn if floor is None else np.asarray(floor, dtype=np.float64)
     walls = np.array([[0.75, 0.72, 0.66]]) * (0.85 + 0.05 * np.arange(4))[:, None]
     walls = walls * rng.uniform(0.92, 1.05, size=(4, 3))
     return np.clip(floor, 0, 1), np.clip(walls, 0, 1)
@@ -220,6 +223,7 @@ def render_session_frames(
     seed: int,
     write_png,
     progress: Progress | None = None,
+    floor: np.ndarray | None = None,
 ) -> CyclesOutput:
     """Render a session's plates, frames and masks with Cycles into the session folder ``folder``.
 
@@ -236,8 +240,9 @@ def render_session_frames(
     settings : :class:`CyclesSettings`.
     seed : Cycles' sampling seed.
     write_png : ``(path, rgb_or_grey uint8) -> None`` (the session's writer).
+    floor : (2, 3) floor tile colours instead of the drawn ones (low-contrast garment sets).
     """
-    floor_rgb, wall_rgb = room_colours(rng)
+    floor_rgb, wall_rgb = room_colours(rng, floor)
     job = _job_arrays(cameras, faces, vertex_rgb, vertices, floor_rgb, wall_rgb, settings, seed, True)
     work = Path(tempfile.mkdtemp(prefix=".cycles.", dir=folder))
     t0 = time.perf_counter()

@@ -3,8 +3,10 @@
 Everything goes through the project's own z-buffer rasteriser (pipeline/render/): a floor of
 checkered tiles and four walls (the clean plate), then the skinned body with per-vertex clothing
 colours, Lambert shading from one key light plus ambient, composited over the plate, plus Gaussian
-sensor noise and a small per-camera gain (white balance) difference. No shadows, no motion blur: this
-renderer is for fast tests; ``--renderer cycles`` is the realistic one.
+sensor noise and a small per-camera gain (white balance) difference. Optionally a hard cast shadow of
+the key light on the floor (``shadows``: the body flattened onto z = 0 along the light and darkened
+into the plate; no soft edges, no self-shadowing). No motion blur: this renderer is for fast tests;
+``--renderer cycles`` is the realistic one.
 """
 
 from __future__ import annotations
@@ -16,12 +18,25 @@ import numpy as np
 
 from pipeline.camera.model import Camera
 from pipeline.core.validate import as_rng
-from pipeline.render.raster import render_colour, render_visibility
+from pipeline.render.raster import render_colour, render_silhouette, render_visibility
 from pipeline.render.scene import project_vertices
 from pipeline.synth.appearance import vertex_normals
 
 KEY_LIGHT = np.array([0.35, -0.55, 0.76])  # towards the light: above, in front, to the left
 AMBIENT = 0.45
+SHADOW_FACTOR = AMBIENT + 0.15  # the floor in the key light's shadow: ambient plus some bounce
+
+
+def cast_shadow_masks(vertices: np.ndarray, faces: np.ndarray, cameras: Sequence[Camera]) -> np.ndarray:
+    """(C, H, W) bool: where the body's shadow from the (distant) key light falls on the floor z = 0.
+
+    Each vertex ``v`` slides along the light direction ``l`` to the floor, ``v - (v_z / l_z) l``; the
+    flattened body's silhouette in each camera is its shadow there.
+    """
+    light = KEY_LIGHT / np.linalg.norm(KEY_LIGHT)
+    v = np.asarray(vertices, dtype=np.float64)
+    flat = v - (np.maximum(v[:, 2], 0.0) / light[2])[:, None] * light[None]
+    return render_silhouette(project_vertices(flat, cameras), faces, cameras[0].size) > 0
 
 
 @dataclass(frozen=True)
@@ -44,8 +59,12 @@ def _grid(origin, du, dv, nu, nv):
     return verts.reshape(-1, 3), faces, cell
 
 
-def make_room(rng: np.random.Generator | int | None = None, half: float = 7.0, height: float = 3.0) -> Room:
-    """A square room of side ``2 * half`` metres: checkered floor, four walls of different tints."""
+def make_room(rng: np.random.Generator | int | None = None, half: float = 7.0, height: float = 3.0,
+              floor: np.ndarray | None = None) -> Room:
+    """A square room of side ``2 * half`` metres: checkered floor, four walls of different tints.
+
+    ``floor``: (2, 3) tile colours instead of the drawn ones (the draws are made all the same).
+    """
     rng = as_rng(rng)
     tile = 0.5
     n = int(round(2 * half / tile))
@@ -53,6 +72,8 @@ def make_room(rng: np.random.Generator | int | None = None, half: float = 7.0, h
     offset = 0
     floor_a = np.array([0.58, 0.56, 0.52]) * rng.uniform(0.9, 1.1)
     floor_b = np.array([0.40, 0.40, 0.42]) * rng.uniform(0.9, 1.1)
+    if floor is not None:
+        floor_a, floor_b = np.asarray(floor, dtype=np.float64)
     v, f, cell = _grid(np.array([-half, -half, 0.0]), np.array([tile, 0, 0]), np.array([0, tile, 0]), n, n)
     col = np.where((cell % 2 == 0)[:, None], floor_a, floor_b)
     parts_v.append(v), parts_f.append(f), parts_c.append(col)
@@ -115,6 +136,7 @@ def render_performer(
     *,
     noise: float = 2.0 / 255.0,
     gains: np.ndarray | None = None,
+    shadows: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Images and true silhouettes of one posed body from every camera.
 
@@ -128,6 +150,8 @@ def render_performer(
     rng : sensor noise.
     noise : standard deviation of the Gaussian sensor noise, in [0, 1] units.
     gains : (C, 3) per-camera colour gains (white balance); ``None`` for 1.
+    shadows : darken the plate by :data:`SHADOW_FACTOR` where the body's key-light shadow falls on
+        the floor (:func:`cast_shadow_masks`).
 
     Returns
     -------
@@ -141,6 +165,9 @@ def render_performer(
     face_ids, _ = render_visibility(screen, faces, size, depth=False)
     body = render_colour(screen, faces, size, shaded, background=0.0)
     mask = (face_ids >= 0).astype(np.uint8)
+    if shadows:
+        shade_mask = cast_shadow_masks(vertices, faces, cameras)
+        plates = np.where(shade_mask[..., None], plates * SHADOW_FACTOR, plates)
     img = np.where(mask[..., None] > 0, body, plates)
     if gains is not None:
         img = img * np.asarray(gains, dtype=np.float32)[:, None, None, :]

@@ -38,7 +38,7 @@ from pipeline.core.progress import Progress, report
 from pipeline.core.validate import as_rng
 from pipeline.io.joints_csv import JointPositions, write_joints_csv
 from pipeline.io.motion import Motion
-from pipeline.synth.appearance import make_appearance
+from pipeline.synth.appearance import check_garments, floor_colours, make_appearance
 from pipeline.synth.cameras import RingRig
 from pipeline.synth.cycles_render import CyclesSettings, render_session_frames
 from pipeline.synth.raster_render import make_room, render_performer, render_plates
@@ -61,6 +61,9 @@ class SynthConfig:
     seed : seeds clothing colours, the room tints, camera gains and sensor noise.
     noise : sensor noise standard deviation in [0, 1] units.
     cycles : samples, denoising, threads of the Cycles renderer (ignored by the raster one).
+    garments : one of :data:`pipeline.synth.appearance.GARMENT_SETS` (``random``: drawn from the seed;
+        ``grey``, ``beige``, ``dark``: low-contrast clothes on a floor of nearly their colour).
+    shadows : the raster renderer casts the key light's shadow on the floor (Cycles always does).
     """
 
     frames: int | None = 60
@@ -71,8 +74,11 @@ class SynthConfig:
     seed: int = 0
     noise: float = 2.0 / 255.0
     cycles: CyclesSettings = field(default_factory=CyclesSettings)
+    garments: str = "random"
+    shadows: bool = False
 
     def __post_init__(self) -> None:
+        check_garments(self.garments)
         if self.frames is not None and self.frames < 1:
             raise InputError(f"need at least one frame, got {self.frames}", field="frames")
         if self.start < 0:
@@ -173,10 +179,11 @@ def make_session(
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
     try:
         write_calibration(tmp / "calibration.toml", calib)
-        room = make_room(rng)  # drawn for both renderers: a seed gives the same performer in either
+        floor = floor_colours(config.garments)
+        room = make_room(rng, floor=floor)  # drawn for both renderers: a seed gives the same performer
         plates = render_plates(room, cams) if config.renderer == "raster" else None
         gains = rng.uniform(0.93, 1.07, size=(len(cams), 3))
-        appearance = make_appearance(shown.mesh, shown.skeleton, rng)
+        appearance = make_appearance(shown.mesh, shown.skeleton, rng, config.garments)
         for d in ("background", "gt/masks"):
             (tmp / d).mkdir(parents=True, exist_ok=True)
         for c, cam in enumerate(cams):
@@ -191,7 +198,7 @@ def make_session(
             cycles_info = render_session_frames(
                 tmp, verts, shown.mesh.faces, appearance.vertex_rgb, cams, rng,
                 gains=gains, noise=config.noise, settings=config.cycles, seed=config.seed,
-                write_png=_write_png, progress=progress,
+                write_png=_write_png, progress=progress, floor=floor,
             )
         else:
             for f in range(len(poses)):
@@ -204,6 +211,7 @@ def make_session(
                     rng,
                     noise=config.noise,
                     gains=gains,
+                    shadows=config.shadows,
                 )
                 for c, cam in enumerate(cams):
                     _write_png(tmp / cam.name / f"{f:06d}.png", images[c])
@@ -225,6 +233,8 @@ def make_session(
             "fps": config.fps,
             "seed": config.seed,
             "renderer": config.renderer,
+            "garment_set": config.garments,
+            "raster_shadows": config.shadows,
             "body": body.kind,
             "measured_height_m": float(shown.mesh.vertices[:, 2].max() - shown.mesh.vertices[:, 2].min()),
             "features": _features(body),
