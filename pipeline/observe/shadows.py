@@ -8,10 +8,15 @@ the floor point its ray meets, to the pixel of every other view that sees the sa
 tracking resolution, DESIGN.md conventions: world Z up, floor at z = 0). :func:`confirm_shadows` takes
 each view's shadow candidates (:func:`pipeline.observe.silhouette.classify`) and keeps as shadow only
 
-- pixels whose ray meets the floor (a shadow cannot fall on the air; walls are not modelled), and
+- pixels whose ray meets the floor inside the capture area (the disc the cameras stand around,
+  where the performer and so their shadow is; a ray through the wall behind the performer meets the
+  plane z = 0 only beyond it), and
 - of those, the ones that the other views do not contradict: a candidate becomes performer when more
-  views see its floor point as plain background than as darkened (views where the point is hidden
-  behind the performer, or outside the image, do not vote).
+  views see its floor point as plain background than as darkened by the same ratio (a diffuse
+  floor in a shadow is darkened alike in every view; a grey leg seen in front of the floor point in
+  another view is darkened by a ratio of its own). Views where the point is hidden behind the
+  performer's other pixels, or outside the image, do not vote; and on a flat plate (where the
+  texture test could not decide) a candidate needs at least one view that confirms it.
 
 This module checks what the thesis takes as given (6.1: silhouettes from background subtraction
 with a shadow model); it does not implement one of its equations.
@@ -35,7 +40,8 @@ class FloorMaps:
 
     Attributes
     ----------
-    on_floor : (V, H, W) bool, the pixel's ray meets z = 0 in front of the camera within reach.
+    on_floor : (V, H, W) bool, the pixel's ray meets z = 0 in front of the camera, inside the capture
+        area.
     links : (V, V, H * W) int32, ``links[v, u, p]``: the flat pixel of view ``u`` that sees the floor
         point behind pixel ``p`` of view ``v`` (-1: not on the floor, outside ``u``'s image, ``u == v``).
     """
@@ -44,22 +50,29 @@ class FloorMaps:
     links: np.ndarray
 
     @classmethod
-    def from_cameras(cls, cameras: Sequence[Camera], max_distance: float = 30.0) -> FloorMaps:
-        """Maps for ``cameras`` (all of one size); floor points further than ``max_distance`` metres
-        from the camera are left out (near the horizon a pixel covers metres of floor)."""
+    def from_cameras(cls, cameras: Sequence[Camera], radius: float | None = None) -> FloorMaps:
+        """Maps for ``cameras`` (all of one size). The capture area is the disc of ``radius`` metres
+        around the cameras' mean ground position; by default the furthest camera's distance from it
+        (a ring of cameras: the ring), at least 2 m."""
         w, h = cameras[0].size
         yy, xx = np.mgrid[0:h, 0:w]
         pix = np.stack([xx, yy], -1).reshape(-1, 2).astype(np.float64)
         n = len(cameras)
         on_floor = np.zeros((n, h * w), bool)
         links = np.full((n, n, h * w), -1, np.int32)
+        ground = np.array([c.center[:2] for c in cameras])
+        middle = ground.mean(axis=0)
+        if radius is None:
+            radius = max(2.0, float(np.linalg.norm(ground - middle, axis=1).max()))
         for v, cam in enumerate(cameras):
             origin, direction = cam.back_project_rays(pix)
             with np.errstate(divide="ignore", invalid="ignore"):
                 s = -origin[:, 2] / direction[:, 2]  # ray parameter where z = 0
-            ok = np.isfinite(s) & (s > 0) & (s <= max_distance)
+            ok = np.isfinite(s) & (s > 0)
+            points = origin + np.where(ok, s, 0.0)[:, None] * direction
+            ok &= np.linalg.norm(points[:, :2] - middle, axis=1) <= radius
             on_floor[v] = ok
-            points = origin[ok] + s[ok, None] * direction[ok]
+            points = points[ok]
             for u, other in enumerate(cameras):
                 if u == v:
                     continue
@@ -76,11 +89,14 @@ class FloorMaps:
         return self.on_floor.reshape(len(self.on_floor), -1).mean(axis=1)
 
 
-def confirm_shadows(views: Sequence[Classified], floor: FloorMaps) -> list[Classified]:
+def confirm_shadows(views: Sequence[Classified], floor: FloorMaps, ratio_tolerance: float = 0.06
+                    ) -> list[Classified]:
     """Each view's classification with the shadow candidates the floor test rejects moved to the
-    performer (module docstring). ``views``: one :class:`Classified` per camera of ``floor``."""
+    performer (module docstring). ``views``: one :class:`Classified` per camera of ``floor``;
+    ``ratio_tolerance``: how far the lightness ratios of one floor point may differ between views."""
     disc = cv2.getStructuringElement(cv2.MORPH_RECT, (3, 3))  # one pixel of calibration slack
     darkened = [cv2.dilate(c.shadow.astype(np.uint8), disc).ravel() > 0 for c in views]
+    ratios = [c.ratio.ravel() for c in views]
     plain = [cv2.erode(c.unchanged.astype(np.uint8), disc).ravel() > 0 for c in views]
     out = []
     for v, c in enumerate(views):
@@ -95,9 +111,12 @@ def confirm_shadows(views: Sequence[Classified], floor: FloorMaps) -> list[Class
                 continue
             q = floor.links[v, u, idx]
             ok = q >= 0
-            votes_shadow[ok] += darkened[u][q[ok]]
+            alike = np.abs(ratios[u][q[ok]] - ratios[v].ravel()[idx[ok]]) <= ratio_tolerance
+            votes_shadow[ok] += darkened[u][q[ok]] & alike
+            votes_plain[ok] += darkened[u][q[ok]] & ~alike  # darkened, but not as this pixel is
             votes_plain[ok] += plain[u][q[ok]]
-        reject = ~floor.on_floor[v].ravel()[idx] | (votes_plain > votes_shadow)
+        flat = ~c.textured.ravel()[idx]
+        reject = ~floor.on_floor[v].ravel()[idx] | (votes_plain > votes_shadow) | (flat & (votes_shadow == 0))
         shadow = c.shadow.copy().ravel()
         fg = c.foreground.copy().ravel()
         shadow[idx[reject]] = False

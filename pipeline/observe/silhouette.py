@@ -79,7 +79,7 @@ class BackgroundConfig:
     fill_holes : fill enclosed holes of the mask.
     """
 
-    threshold: float = 10.0
+    threshold: float = 6.0
     noise_factor: float = 5.0
     shadow_rule: str = "texture"
     chroma_tolerance: float = 6.0
@@ -142,12 +142,16 @@ class Classified:
     foreground : changed and not explained by lighting.
     shadow : changed, explained as a shadow / illumination change.
     unchanged : clearly the plate (difference under half the threshold).
+    ratio : lightness ratio ``(L + 16) / (L_bg + 16)`` of the frame to the plate.
+    textured : the plate has texture there (the texture test decided; ``"texture"`` rule only).
     threshold : the threshold used (Lab units); noise : the robust noise level of the difference.
     """
 
     foreground: np.ndarray
     shadow: np.ndarray
     unchanged: np.ndarray
+    ratio: np.ndarray
+    textured: np.ndarray
     threshold: float
     noise: float
 
@@ -220,13 +224,14 @@ def classify(image_lab: np.ndarray, background_lab: np.ndarray, config: Backgrou
     changed = dist > thr
     unchanged = dist <= 0.5 * thr
     dl = d[..., 0]
+    ratio = (il[..., 0] + 16.0) / (bl[..., 0] + 16.0)
+    textured = np.zeros(dl.shape, bool)
     if config.shadow_rule == "lightness":
         chroma = np.hypot(d[..., 1], d[..., 2])
         lighting = (chroma <= config.chroma_tolerance) & (dl >= -config.shadow_lightness) & (
             dl <= config.highlight_lightness
         )
     else:
-        ratio = (il[..., 0] + 16.0) / (bl[..., 0] + 16.0)
         predicted = bl[..., 1:] * ratio[..., None]  # the plate's chroma under the changed light
         chroma = np.minimum(  # that, or kept as it was (cameras' tone curves sit between the two)
             np.hypot(il[..., 1] - predicted[..., 0], il[..., 2] - predicted[..., 1]),
@@ -243,7 +248,7 @@ def classify(image_lab: np.ndarray, background_lab: np.ndarray, config: Backgrou
         kept = beta / np.maximum(ratio, 1e-3)  # 1 for a shadow, 0 for a garment
         lighting &= ~textured | (kept >= config.texture_kept)  # (a shadow's own edge may add more)
     shadow = changed & lighting
-    return Classified(changed & ~lighting, shadow, unchanged, thr, noise)
+    return Classified(changed & ~lighting, shadow, unchanged, ratio, textured, thr, noise)
 
 
 def foreground_lab(image_lab: np.ndarray, background_lab: np.ndarray, config: BackgroundConfig) -> np.ndarray:
