@@ -113,5 +113,7 @@ def test_silhouette_sources_auto_masks_background(session_dir):
     assert rep["cameras"]["cam_0"] == {"source": "masks"}
     assert rep["cameras"]["cam_1"]["source"] == "plate" and 0 <= rep["cameras"]["cam_1"]["shadow_removed"] < 1
     # background: masks ignored; the median of three frames of a moving person is the plate
-    obs_bg = Observer(Session.open(session_dir), ObservationConfig(silhouettes="background", **cfg)).observe(2)
+    obs_bg = Observer(Session.open(session_dir), ObservationConfig(silhouettes="background", **cfg)).observe(
+        2
+    )
     assert (obs_bg.masks[0] & truth).sum() / (obs_bg.masks[0] | truth).sum() > 0.8

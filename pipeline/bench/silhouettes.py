@@ -36,11 +36,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     sessions.add_arguments(parser)
     parser.set_defaults(renderer="raster", low_contrast=True)
     parser.add_argument("--step", type=int, default=5, help="every STEP-th frame is measured (default 5)")
-    parser.add_argument("--resolution", type=int, default=320,
-                        help="longer image side, as the tracker observes (default 320)")
+    parser.add_argument(
+        "--resolution", type=int, default=320, help="longer image side, as the tracker observes (default 320)"
+    )
     parser.add_argument("--rules", default=",".join(RULES), help=f"shadow rules to compare (default {RULES})")
-    parser.add_argument("--session-dir", type=Path, action="append", default=[],
-                        help="measure this SESSION folder (with gt/masks) instead of the benchmark set")
+    parser.add_argument(
+        "--session-dir",
+        type=Path,
+        action="append",
+        default=[],
+        help="measure this SESSION folder (with gt/masks) instead of the benchmark set",
+    )
 
 
 def _config(rule: str, resolution: int):
@@ -49,10 +55,12 @@ def _config(rule: str, resolution: int):
 
     if rule == "lightness":
         bg = BackgroundConfig(shadow_rule="lightness", threshold=12.0, noise_factor=0.0)
-        return ObservationConfig(long_side=resolution, background=bg, floor_shadows=False,
-                                 silhouettes="background")
-    return ObservationConfig(long_side=resolution, floor_shadows=rule == "texture+floor",
-                             silhouettes="background")
+        return ObservationConfig(
+            long_side=resolution, background=bg, floor_shadows=False, silhouettes="background"
+        )
+    return ObservationConfig(
+        long_side=resolution, floor_shadows=rule == "texture+floor", silhouettes="background"
+    )
 
 
 def _truth(session, cam: int, frame: int, size: tuple[int, int]) -> np.ndarray:
@@ -85,9 +93,12 @@ def measure(path: Path, rules: list[str], resolution: int, step: int) -> dict:
                 ious[k, c] = (masks[c] & t).sum() / max(1, (masks[c] | t).sum())
         rep = observer.silhouette_report()["cameras"]
         out["rules"][rule] = {
-            name: {"iou_mean": float(ious[:, c].mean()), "iou_min": float(ious[:, c].min()),
-                   "shadow_removed": rep[name].get("shadow_removed", 0.0),
-                   "threshold_lab": rep[name].get("threshold_lab")}
+            name: {
+                "iou_mean": float(ious[:, c].mean()),
+                "iou_min": float(ious[:, c].min()),
+                "shadow_removed": rep[name].get("shadow_removed", 0.0),
+                "threshold_lab": rep[name].get("threshold_lab"),
+            }
             for c, name in enumerate(session.names)
         }
     return out
@@ -120,9 +131,15 @@ def run(args: argparse.Namespace) -> dict:
                 for c, v in cams.items()
             )
             print(f"  {name:<14}{rule:<15}{cells}")
-    summary = {rule: float(min(v["iou_mean"] for r in rows.values() for v in r["rules"][rule].values()))
-               for rule in rules}
+    summary = {
+        rule: float(min(v["iou_mean"] for r in rows.values() for v in r["rules"][rule].values()))
+        for rule in rules
+    }
     for rule in rules:
         print(f"  worst camera mean IoU, {rule}: {summary[rule]:.3f} (target >= 0.90)")
-    return {"bench": "silhouettes", "resolution": args.resolution, "sessions": rows,
-            "worst_camera_mean_iou": summary}
+    return {
+        "bench": "silhouettes",
+        "resolution": args.resolution,
+        "sessions": rows,
+        "worst_camera_mean_iou": summary,
+    }

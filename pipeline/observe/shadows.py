@@ -89,8 +89,9 @@ class FloorMaps:
         return self.on_floor.reshape(len(self.on_floor), -1).mean(axis=1)
 
 
-def confirm_shadows(views: Sequence[Classified], floor: FloorMaps, ratio_tolerance: float = 0.06
-                    ) -> list[Classified]:
+def confirm_shadows(
+    views: Sequence[Classified], floor: FloorMaps, ratio_tolerance: float = 0.06
+) -> list[Classified]:
     """Each view's classification with the shadow candidates the floor test rejects moved to the
     performer (module docstring). ``views``: one :class:`Classified` per camera of ``floor``;
     ``ratio_tolerance``: how far the lightness ratios of one floor point may differ between views."""

@@ -178,20 +178,24 @@ def _window_sum(x: np.ndarray, size: int) -> np.ndarray:
     return cv2.boxFilter(x, cv2.CV_32F, (size, size), normalize=False, borderType=cv2.BORDER_REFLECT)
 
 
-def texture_kept(image_l: np.ndarray, background_l: np.ndarray, window: int
-                 ) -> tuple[np.ndarray, np.ndarray]:
+def texture_kept(image_l: np.ndarray, background_l: np.ndarray, window: int, noise: float = 0.0,
+                 changed: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """How much of the plate's texture a frame keeps, per pixel, and the plate's gradient energy.
 
     The frame's lightness gradients ``gI`` are regressed on the plate's ``gB`` over a window:
     ``beta = sum(gI . gB) / sum(|gB|^2)``. A shadow scales the texture (``beta`` near the lightness
-    ratio); a garment replaces it (``beta`` near 0). Unlike the normalised cross-correlation, the
-    regression is not pulled down by a shadow's own edge in the window (an edge uncorrelated with the
-    plate's texture adds to ``|gI|^2`` but not, on average, to ``gI . gB``).
+    ratio); a garment replaces it (``beta`` near 0). Edges that are not the plate's (a shadow's own
+    outline, a garment's outline: ``|gI|^2 > 4 |gB|^2 + 9 * 24 noise^2``) are left out of both
+    sums, so neither pulls ``beta`` up or down; unlike the normalised cross-correlation the
+    regression is not lowered by the shadow's outline. So are pixels not ``changed``: the plain
+    plate beside a garment's edge would otherwise lend the garment its texture.
 
     Parameters
     ----------
     image_l, background_l : (H, W) float32 lightness.
     window : odd window side, pixels.
+    noise : noise level of the lightness (L units), for the outlier test.
+    changed : (H, W) bool, the pixels that differ from the plate (default all).
 
     Returns
     -------
@@ -201,9 +205,16 @@ def texture_kept(image_l: np.ndarray, background_l: np.ndarray, window: int
     gi = [cv2.Sobel(image_l, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(image_l, cv2.CV_32F, 0, 1, ksize=3)]
     gb = [cv2.Sobel(background_l, cv2.CV_32F, 1, 0, ksize=3),
           cv2.Sobel(background_l, cv2.CV_32F, 0, 1, ksize=3)]
-    sib = _window_sum(gi[0] * gb[0] + gi[1] * gb[1], window)
-    sbb = _window_sum(gb[0] * gb[0] + gb[1] * gb[1], window)
-    beta = sib / np.maximum(sbb, 1e-6)
+    ee_i = gi[0] * gi[0] + gi[1] * gi[1]
+    ee_b = gb[0] * gb[0] + gb[1] * gb[1]
+    inlier = ee_i <= 4.0 * ee_b + 9.0 * 24.0 * noise**2
+    if changed is not None:
+        inlier &= changed
+    inlier = inlier.astype(np.float32)
+    sib = _window_sum(inlier * (gi[0] * gb[0] + gi[1] * gb[1]), window)
+    sbb_in = _window_sum(inlier * ee_b, window)
+    sbb = _window_sum(ee_b, window)
+    beta = sib / np.maximum(sbb_in, 1e-6)
     return beta.astype(np.float32), (sbb / float(window * window)).astype(np.float32)
 
 
@@ -242,7 +253,7 @@ def classify(image_lab: np.ndarray, background_lab: np.ndarray, config: Backgrou
             & (dl >= -config.shadow_lightness) & (dl <= config.highlight_lightness)
             & (chroma <= max(config.chroma_tolerance, 2.0 * noise))
         )  # fmt: skip
-        beta, energy = texture_kept(il[..., 0], bl[..., 0], config.texture_window)
+        beta, energy = texture_kept(il[..., 0], bl[..., 0], config.texture_window, noise, changed)
         # a 3x3 Sobel pair on white noise of std s has E|g|^2 = 24 s^2 (its taps' squares sum to 12)
         textured = energy > (config.texture_snr**2) * 24.0 * noise**2
         kept = beta / np.maximum(ratio, 1e-3)  # 1 for a shadow, 0 for a garment

@@ -1,0 +1,119 @@
+"""Shadows told from low-contrast garments: kept texture (one view) and the floor test (across views)."""
+
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from pipeline.observe import silhouette as S
+from pipeline.observe.colour import rgb_to_lab
+from pipeline.observe.shadows import FloorMaps, confirm_shadows
+from pipeline.synth.cameras import RingRig
+
+
+def _srgb(linear):
+    return np.where(linear <= 0.0031308, 12.92 * linear, 1.055 * np.power(linear, 1 / 2.4) - 0.055)
+
+
+def _linear(srgb):
+    return np.where(srgb <= 0.04045, srgb / 12.92, np.power((srgb + 0.055) / 1.055, 2.4))
+
+
+def _grey_floor_scene(h=90, w=120):
+    """A light grey floor with a fine texture, a grey-blue leg on it (flat, 25 % darker: what the
+    earlier rule took for a shadow), and a real cast shadow (the floor's light times 0.5)."""
+    rng = np.random.default_rng(3)
+    grain = ndimage.gaussian_filter(rng.normal(0, 1, (h, w)), 1.0)
+    grey = 0.62 + 0.05 * grain / grain.std()
+    plate = np.clip(np.stack([grey, grey, grey * 1.01], -1), 0, 1)
+    yy, xx = np.mgrid[:h, :w]
+    leg = (np.abs(xx - 40) < 8) & (yy > 15) & (yy < 80)
+    shadow = (xx > 60) & (xx < 105) & (yy > 55) & (yy < 80)
+    img = plate.copy()
+    img[leg] = _srgb(_linear(np.array([0.60, 0.61, 0.64])) * 0.55)  # a flat garment, shaded
+    img[shadow] = _srgb(_linear(plate[shadow]) * 0.5)  # the floor under less light
+    noise = rng.normal(0, 1.5 / 255, img.shape)
+    return np.clip(img + noise, 0, 1), plate, leg, shadow
+
+
+def test_texture_rule_keeps_a_grey_leg_the_lightness_rule_removed():
+    img, plate, leg, shadow = _grey_floor_scene()
+    il, bl = rgb_to_lab(img), rgb_to_lab(plate)
+    old = S.classify(il, bl, S.BackgroundConfig(shadow_rule="lightness", threshold=12.0, noise_factor=0.0))
+    new = S.classify(il, bl, S.BackgroundConfig())
+    assert (old.foreground & leg).sum() / leg.sum() < 0.1  # issue 15: the leg taken for shade (or plate)
+    assert (new.foreground & leg).sum() / leg.sum() > 0.95
+    assert (new.shadow & shadow).sum() / shadow.sum() > 0.95  # the cast shadow still goes
+    assert (new.foreground & shadow).sum() / shadow.sum() < 0.03
+    # after clean-up: the leg whole, nothing of the shadow
+    m = S.subtract_background(img, plate)
+    assert (m & leg).sum() / leg.sum() > 0.95 and (m & shadow).sum() == 0
+    assert 0.3 < new.shadow_fraction < 0.8  # the report: share of changed pixels taken as shadow
+
+
+def test_threshold_follows_the_camera_noise():
+    img, plate, leg, _ = _grey_floor_scene()
+    noisy = np.clip(img + np.random.default_rng(0).normal(0, 6 / 255, img.shape), 0, 1)
+    quiet = S.classify(rgb_to_lab(img), rgb_to_lab(plate), S.BackgroundConfig())
+    loud = S.classify(rgb_to_lab(noisy), rgb_to_lab(plate), S.BackgroundConfig())
+    assert loud.noise > 2 * quiet.noise and loud.threshold > quiet.threshold
+    assert quiet.threshold == S.BackgroundConfig().threshold  # the floor of the adaptive threshold
+    with pytest.raises(S.InputError, match="shadow_rule"):
+        S.BackgroundConfig(shadow_rule="chroma")
+
+
+def _floor_pixels(cam, inside):
+    """(H, W) bool: pixels of ``cam`` whose ray meets z = 0 at a point where ``inside(xy)``."""
+    w, h = cam.size
+    yy, xx = np.mgrid[0:h, 0:w]
+    o, d = cam.back_project_rays(np.stack([xx, yy], -1).astype(float))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = -o[..., 2] / d[..., 2]
+    p = o + np.where(s > 0, s, np.nan)[..., None] * d
+    return inside(p[..., :2]) & (s > 0)
+
+
+def test_floor_test_keeps_a_real_shadow_and_rejects_a_leg_on_a_flat_floor():
+    cams = RingRig(count=3, size=(160, 120)).cameras()
+    floor = FloorMaps.from_cameras(cams)
+    shape = (120, 160)
+    disc = [_floor_pixels(c, lambda xy: np.hypot(xy[..., 0] - 0.6, xy[..., 1]) < 0.4) for c in cams]
+    views = []
+    for v in range(3):
+        shadow = disc[v].copy()
+        if v == 0:  # the "leg": darkened in view 0 only, on floor points the other views see plain
+            leg = np.zeros(shape, bool)
+            leg[75:105, 20:30] = True
+            shadow |= leg
+        ratio = np.where(shadow, 0.7, 1.0).astype(np.float32)
+        views.append(
+            S.Classified(np.zeros(shape, bool), shadow, ~shadow, ratio, np.zeros(shape, bool), 6.0, 1.0)
+        )
+    assert all(floor.on_floor[0][leg]), "the leg pixels look at the floor (inside the capture area)"
+    out = confirm_shadows(views, floor)
+    for v in range(3):
+        assert out[v].shadow[disc[v]].mean() > 0.95  # a shadow on the floor: every view agrees
+    assert out[0].foreground[leg].mean() > 0.95 and not out[0].shadow[leg].any()
+    # a flat candidate that no other view can confirm (its floor point hidden) is the performer
+    hidden = [
+        S.Classified(
+            np.zeros(shape, bool),
+            leg,
+            np.zeros(shape, bool),
+            np.full(shape, 0.7, np.float32),
+            np.zeros(shape, bool),
+            6.0,
+            1.0,
+        )
+    ] + [
+        S.Classified(
+            np.ones(shape, bool),
+            np.zeros(shape, bool),
+            np.zeros(shape, bool),
+            np.ones(shape, np.float32),
+            np.zeros(shape, bool),
+            6.0,
+            1.0,
+        )
+        for _ in range(2)
+    ]
+    assert confirm_shadows(hidden, floor)[0].foreground[leg].all()
