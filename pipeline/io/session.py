@@ -463,13 +463,7 @@ class Session:
         grey = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
         if grey is None:
             raise InputError(f"frame {index}: cannot read mask (corrupt or unsupported file)", path=path)
-        want = self.cameras[c].size
-        if (grey.shape[1], grey.shape[0]) != want:
-            raise InputError(
-                f"frame {index}: mask is {grey.shape[1]}x{grey.shape[0]} but camera "
-                f"{self.cameras[c].name} frames are {want[0]}x{want[1]}",
-                path=path,
-            )
+        _check_mask_size((grey.shape[1], grey.shape[0]), self.cameras[c], index, path)
         return grey > MASK_THRESHOLD
 
     # ------------------------------------------------------------------ lifetime
@@ -577,6 +571,15 @@ def _image_size(path: Path) -> tuple[int, int] | None:
     return None if img is None else (int(img.shape[1]), int(img.shape[0]))
 
 
+def _check_mask_size(size: tuple[int, int], cam: Camera, frame: int, path: Path) -> None:
+    if tuple(size) != tuple(cam.size):
+        raise InputError(
+            f"frame {frame}: mask is {size[0]}x{size[1]} but camera {cam.name} frames are "
+            f"{cam.size[0]}x{cam.size[1]}",
+            path=path,
+        )
+
+
 def find_masks(root: Path, cam: Camera, n_frames: int) -> dict[int, Path] | None:
     """The masks ``root/masks/<cam>/<frame:06d>.png`` of one camera, checked, or None without a folder.
 
@@ -605,12 +608,7 @@ def find_masks(root: Path, cam: Camera, n_frames: int) -> dict[int, Path] | None
         size = _image_size(f)
         if size is None:
             raise InputError(f"frame {frame}: cannot read mask (corrupt or unsupported file)", path=f)
-        if size != tuple(cam.size):
-            raise InputError(
-                f"frame {frame}: mask is {size[0]}x{size[1]} but camera {cam.name} frames are "
-                f"{cam.size[0]}x{cam.size[1]}",
-                path=f,
-            )
+        _check_mask_size(size, cam, frame, f)
         found[frame] = f
     if ignored:
         log.warning("%s: %d files are not masks of frames 0..%d (%s%s)", folder, len(ignored), n_frames - 1,
