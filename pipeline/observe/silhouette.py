@@ -89,7 +89,7 @@ class BackgroundConfig:
     highlight_ratio: float = 1.2
     texture_window: int = 7
     texture_kept: float = 0.5
-    texture_snr: float = 3.0
+    texture_snr: float = 8.0
     open_radius: int = 1
     close_radius: int = 2
     min_area: int = 50
@@ -200,7 +200,9 @@ def texture_kept(image_l: np.ndarray, background_l: np.ndarray, window: int, noi
     Returns
     -------
     beta : (H, W) float32 regression coefficient.
-    energy : (H, W) float32 mean ``|gB|^2`` over the window (Sobel units).
+    energy : (H, W) float32 mean ``|gB|^2`` over the window's pixels that enter the regression
+        (Sobel units): the plate's texture the test can see (none beside a shadow's outline where
+        the texture lies outside the shadow; the floor test decides there).
     """
     gi = [cv2.Sobel(image_l, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(image_l, cv2.CV_32F, 0, 1, ksize=3)]
     gb = [cv2.Sobel(background_l, cv2.CV_32F, 1, 0, ksize=3),
@@ -213,9 +215,8 @@ def texture_kept(image_l: np.ndarray, background_l: np.ndarray, window: int, noi
     inlier = inlier.astype(np.float32)
     sib = _window_sum(inlier * (gi[0] * gb[0] + gi[1] * gb[1]), window)
     sbb_in = _window_sum(inlier * ee_b, window)
-    sbb = _window_sum(ee_b, window)
     beta = sib / np.maximum(sbb_in, 1e-6)
-    return beta.astype(np.float32), (sbb / float(window * window)).astype(np.float32)
+    return beta.astype(np.float32), (sbb_in / float(window * window)).astype(np.float32)
 
 
 def classify(image_lab: np.ndarray, background_lab: np.ndarray, config: BackgroundConfig) -> Classified:
