@@ -20,6 +20,7 @@ Conventions
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 from collections.abc import Sequence
@@ -110,6 +111,22 @@ class RigArrays:
         return RigArrays(self.names, self.parents, self.rest_heads * factor, self.rest_tails * factor,
                          self.rest_rotations, self.positions * factor, self.rotations, self.fps,
                          self.source, dict(self.extra))
+
+    def rest_moved_to(self, root_head: np.ndarray, root_name: str | None = None) -> RigArrays:
+        """The same motion with the rest pose translated so the root's rest head is ``root_head``
+        (and the root renamed ``root_name``); the animated heads and rotations stay.
+
+        An ASF skeleton's rest has its ``root`` at the origin, while a mesh to drive was bound with
+        the hips at standing height: the armature's rest must be the mesh's, or the mesh moves by the
+        difference (issue #17: a subject floating 0.95 m up, its hips group bound to no bone).
+        """
+        shift = np.asarray(root_head, dtype=np.float64).reshape(3) - self.rest_heads[0]
+        names = list(self.names)
+        if root_name:
+            names[0] = root_name
+        return RigArrays(tuple(names), self.parents, self.rest_heads + shift, self.rest_tails + shift,
+                         self.rest_rotations, self.positions, self.rotations, self.fps, self.source,
+                         dict(self.extra))
 
     def save(self, path: str) -> None:
         """Write to ``path`` (.npz), atomically."""
@@ -338,7 +355,8 @@ def motion_from_rig(rig: RigArrays, scale: float = 0.01, order: str = "ZXY"):
 
 
 def read_motion(
-    path: str, asf: str | None = None, units: str | None = None, fps: float | None = None
+    path: str, asf: str | None = None, units: str | None = None, fps: float | None = None,
+    default_fps: float | None = None,
 ) -> RigArrays:
     """Read a BVH or an AMC (+ ASF) file with the pipeline's readers and run its FK.
 
@@ -347,9 +365,11 @@ def read_motion(
     path : ``.bvh`` or ``.amc`` (its ``.asf`` is ``asf`` or the single one beside it).
     asf : skeleton file for an AMC.
     units : BVH length unit (``"cm"`` default, ``"m"``, ``"mm"``); ignored for ASF/AMC.
-    fps : frame rate of an AMC (which does not store one; default 120, CMU); ignored for BVH.
+    fps : frame rate of an AMC; None: the rate the file states (``# fps N``), else ``default_fps``,
+        else 120 (CMU); ignored for BVH.
     """
-    return rig_from_motion(_read_motion_file(path, asf, units, fps), source=os.path.abspath(path))
+    motion = _read_motion_file(path, asf, units, fps, default_fps)
+    return rig_from_motion(motion, source=os.path.abspath(path))
 
 
 def write_motion(rig: RigArrays, path: str, fmt: str | None = None) -> list[str]:
@@ -358,16 +378,22 @@ def write_motion(rig: RigArrays, path: str, fmt: str | None = None) -> list[str]
     return _write_motion_file(motion_from_rig(rig), path, fmt)
 
 
-def _read_motion_file(path: str, asf: str | None, units: str | None, fps: float | None = None):
+def _read_motion_file(path: str, asf: str | None, units: str | None, fps: float | None = None,
+                      default_fps: float | None = None):
     ext = os.path.splitext(path)[1].lower()
     if ext == ".bvh":
         from pipeline.io.bvh import read_bvh  # noqa: PLC0415
 
         return read_bvh(path, units=units or "cm")
     if ext == ".amc":
-        from pipeline.io.asf_amc import read_amc  # noqa: PLC0415
+        from pipeline.core.text import read_text  # noqa: PLC0415
+        from pipeline.io.asf_amc import read_amc, stated_frame_time  # noqa: PLC0415
 
-        return read_amc(path, asf or None, **({"frame_time": 1.0 / fps} if fps else {}))
+        if fps:
+            frame_time = 1.0 / fps
+        else:  # the rate the file states, else the caller's default (Blender: the scene's), else 120
+            frame_time = stated_frame_time(read_text(path)) or (1.0 / default_fps if default_fps else None)
+        return read_amc(path, asf or None, frame_time=frame_time)
     raise ValueError(f"{path}: unknown motion format {ext!r}; expected .bvh or .amc")
 
 
@@ -485,13 +511,68 @@ def read_subject(folder: str) -> dict[str, np.ndarray]:
     (V, J)."""
     from pipeline.body.subject import load_subject  # noqa: PLC0415
 
-    subject = load_subject(folder)
+    return subject_arrays(load_subject(folder))
+
+
+def subject_arrays(subject) -> dict[str, np.ndarray]:
+    """A :class:`pipeline.body.subject.Subject` as the arrays of :func:`read_subject`."""
     sk = subject.skeleton()
     return {"vertices": np.asarray(subject.vertices, dtype=np.float64), "faces": np.asarray(subject.faces),
             "uvs": np.asarray(subject.uvs), "face_uvs": np.asarray(subject.face_uvs),
             "joint_names": np.array(sk.joint_names, dtype=str), "parents": np.asarray(sk.parents),
             "positions": np.asarray(sk.rest_positions, dtype=np.float64),
             "weights": np.asarray(subject.skin_weights_for(sk), dtype=np.float64)}
+
+
+def space_subject(space, features: dict[str, float]) -> dict[str, np.ndarray]:
+    """The subject of ``features`` from a shape space (a ``ShapeSpace`` or its path), as the arrays of
+    :func:`read_subject`: the body ``p = M f`` (eq. 4.3.2.1, features clipped to the population's
+    ranges, no measured-residual correction, so the sliders answer at once) rigged with the tracking
+    skeleton, so a tracked ``motion.bvh`` drives every bone (issue #17: the 31-bone ``cmu_mb`` rig left
+    ten bones at rest)."""
+    from pipeline.body import shape_space as ss  # noqa: PLC0415
+    from pipeline.body.subject import feature_ranges, make_subject  # noqa: PLC0415
+
+    if isinstance(space, (str, os.PathLike)):
+        space = ss.load(space or ss.default_path())
+    ranges = feature_ranges(space)
+    clipped = {k: float(np.clip(v, *ranges[k])) if k in ranges else float(v) for k, v in features.items()}
+    return subject_arrays(make_subject(space, clipped, iterations=0))
+
+
+def describe_space(space) -> str:
+    """One line: components, variance explained and the features' ranges of a shape space (or path)."""
+    from pipeline.body import shape_space as ss  # noqa: PLC0415
+
+    if isinstance(space, (str, os.PathLike)):
+        space = ss.load(space or ss.default_path())
+    ranges = ", ".join(f"{n} {lo:.3g}..{hi:.3g}" for n, lo, hi in
+                       zip(ss.FEATURES, space.feature_low, space.feature_high, strict=True))
+    share = space.info.get("variance_explained")
+    explained = f" ({100 * share:.1f} % of the variance)" if share is not None else ""
+    return f"{space.n_components} components{explained}; {ranges}"
+
+
+FULL_TEXTURE = "texture_full.png"  # SUBJECT/texture.png (proxy atlas) on the full mesh's MakeHuman UVs
+FULL_TEXTURE_SIZE = 0  # texels: 0 = as many as texture.png has
+
+
+def full_mesh_texture(folder: str, size: int = FULL_TEXTURE_SIZE) -> str:
+    """``SUBJECT/texture_full.png``, made from ``SUBJECT/texture.png`` when missing or older; its path.
+
+    ``mocap texture`` blends onto the tracking proxy's xatlas atlas; the mesh Blender shows is the full
+    MakeHuman mesh with MakeHuman's UVs, so the texture is carried over to those UVs first
+    (:func:`pipeline.texture.session.write_full_mesh_texture`).
+    """
+    full = os.path.join(folder, FULL_TEXTURE)
+    atlas = os.path.join(folder, "texture.png")
+    if os.path.isfile(full) and (
+        not os.path.isfile(atlas) or os.path.getmtime(full) >= os.path.getmtime(atlas)
+    ):
+        return full
+    from pipeline.texture.session import write_full_mesh_texture  # noqa: PLC0415
+
+    return str(write_full_mesh_texture(folder, full, size=size))
 
 
 def save_arrays(path: str, arrays: dict[str, np.ndarray]) -> None:
@@ -511,7 +592,8 @@ def load_arrays(path: str) -> dict[str, np.ndarray]:
 def main(argv: Sequence[str] | None = None) -> int:
     """``python rigdata.py read-motion IN OUT.npz [--asf A] [--units U]`` /
     ``write-motion IN.npz OUT [--format bvh|amc]`` / ``read-cameras IN OUT.npz`` /
-    ``read-subject SUBJECT OUT.npz``.
+    ``read-subject SUBJECT OUT.npz`` / ``space-subject SPACE OUT.npz --features JSON`` /
+    ``describe-space SPACE`` / ``full-texture SUBJECT [--size N]``.
 
     Used by the add-on when the pipeline is installed in another Python (preferences' Pipeline
     Python). Errors print one line on stderr and exit 2.
@@ -524,6 +606,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--asf")
     p.add_argument("--units")
     p.add_argument("--fps", type=float)
+    p.add_argument("--default-fps", type=float)
     p = sub.add_parser("write-motion")
     p.add_argument("inp")
     p.add_argument("out")
@@ -534,15 +617,31 @@ def main(argv: Sequence[str] | None = None) -> int:
     p = sub.add_parser("read-subject")
     p.add_argument("inp")
     p.add_argument("out")
+    p = sub.add_parser("space-subject")
+    p.add_argument("inp")
+    p.add_argument("out")
+    p.add_argument("--features", default="{}", help="JSON object of features")
+    p = sub.add_parser("describe-space")
+    p.add_argument("inp")
+    p = sub.add_parser("full-texture")
+    p.add_argument("inp")
+    p.add_argument("--size", type=int, default=FULL_TEXTURE_SIZE)
     args = parser.parse_args(argv)
     try:
         if args.cmd == "read-motion":
-            read_motion(args.inp, asf=args.asf, units=args.units, fps=args.fps).save(args.out)
+            read_motion(args.inp, asf=args.asf, units=args.units, fps=args.fps,
+                        default_fps=args.default_fps).save(args.out)
         elif args.cmd == "write-motion":
             for name in write_motion(RigArrays.load(args.inp), args.out, fmt=args.format):
                 print(name)
         elif args.cmd == "read-subject":
             save_arrays(args.out, read_subject(args.inp))
+        elif args.cmd == "space-subject":
+            save_arrays(args.out, space_subject(args.inp, json.loads(args.features)))
+        elif args.cmd == "describe-space":
+            print(describe_space(args.inp))
+        elif args.cmd == "full-texture":
+            print(full_mesh_texture(args.inp, args.size))
         else:
             read_cameras(args.inp).save(args.out)
     except (ValueError, OSError, ImportError) as exc:

@@ -19,6 +19,8 @@ from shared_folder import SHARED_DATA, needs_shared
 pytestmark = pytest.mark.blender
 bpy = pytest.importorskip("bpy")
 
+import blender_helpers  # noqa: E402
+
 import blender_addon  # noqa: E402
 from blender_addon import adapters, backend, rigdata  # noqa: E402
 
@@ -26,23 +28,8 @@ DATA = SHARED_DATA
 ROT = ("Zrotation", "Xrotation", "Yrotation")
 
 
-def _registered() -> bool:
-    return hasattr(bpy.types.Scene, "mocap")
-
-
-@pytest.fixture(scope="module")
-def addon():
-    if not _registered():
-        blender_addon.register()
-    yield blender_addon
-    if _registered():
-        blender_addon.unregister()
-
-
-@pytest.fixture
-def scene(addon):
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    return bpy.context.scene
+_registered = blender_helpers.registered
+addon, scene = blender_helpers.addon, blender_helpers.scene  # the fixtures, for this module's tests
 
 
 def _skeleton():
@@ -303,8 +290,9 @@ def test_cmu_asf_amc_slice_imports_and_plays(scene):
     from pipeline.io.asf_amc import read_amc
     from pipeline.io.motion_fk import forward_kinematics
 
+    # CMU's AMC files do not state their rate (120 fps); without it the scene's rate is taken (#17)
     assert bpy.ops.mocap.import_amc(filepath=str(DATA / "cmu" / "01_01.amc"), file_frame_start=100,
-                                    file_frame_end=160, frame_start=1) == {"FINISHED"}
+                                    file_frame_end=160, frame_start=1, fps=120.0) == {"FINISHED"}
     arm = bpy.context.view_layer.objects.active
     assert (scene.frame_start, scene.frame_end, scene.render.fps) == (1, 60, 120)
     m = read_amc(DATA / "cmu" / "01_01.amc").frames(100, 160)
@@ -738,6 +726,7 @@ def test_track_operator_and_batch_script_end_to_end(scene, tiny_session, mocap_a
     m.subject.subject_dir = str(tiny_session / "subject")
     m.track.out_dir = str(tmp_path / "out")
     m.track.particles, m.track.layers, m.track.frame_end = 6, 1, 2
+    m.track.popsize = 6  # CMA-ES (the default, as mocap track's) samples at most particles x layers
     assert bpy.ops.mocap.open_session() == {"FINISHED"}
     # Fit Automatically: mocap init writes a subject folder, which appears rigged
     from pipeline.body import shape_space as ss
@@ -764,8 +753,8 @@ def test_track_operator_and_batch_script_end_to_end(scene, tiny_session, mocap_a
     blend = tmp_path / "take.blend"
     script = _script("track")
     assert script.main([str(tiny_session / "session"), "--subject", str(tiny_session / "subject"), "--out",
-                        str(tmp_path / "out2"), "--particles", "6", "--layers", "1", "--frames", "0:2",
-                        "--blend", str(blend)]) == 0
+                        str(tmp_path / "out2"), "--particles", "6", "--layers", "1", "--popsize", "6",
+                        "--frames", "0:2", "--blend", str(blend)]) == 0
     bpy.ops.wm.open_mainfile(filepath=str(blend))
     types = sorted(o.type for o in bpy.data.objects)
     assert types.count("CAMERA") == 2 and types.count("ARMATURE") == 2 and types.count("MESH") == 1

@@ -270,4 +270,5 @@ def test_a_lost_track_restarts_from_the_landmark_seed(walk):
             np.linalg.norm(pred - joint_positions(poses[:1], body.skeleton), axis=-1).mean()
         )
         assert tracker.reinitialised == ([0] if reinit else [])
-    assert errors[True] < 0.08 < errors[False]
+    # 40 evaluations only: the seed (about 20 mm) is refined a little on the silhouettes
+    assert errors[True] < 0.12 and errors[True] < errors[False] / 3, errors

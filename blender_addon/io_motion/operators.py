@@ -6,7 +6,7 @@ import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 from bpy_extras.io_utils import ExportHelper, ImportHelper
 
-from .. import backend
+from .. import backend, polls
 
 ERRORS = (ValueError, OSError, backend.BackendError)
 
@@ -27,6 +27,10 @@ class _ImportMotion(ImportHelper):
         ("QUATERNION", "Quaternion", "Quaternion keys (no gimbal lock)"),
         ("XYZ", "Euler XYZ", ""), ("XZY", "Euler XZY", ""), ("YXZ", "Euler YXZ", ""),
         ("YZX", "Euler YZX", ""), ("ZXY", "Euler ZXY", ""), ("ZYX", "Euler ZYX", "")])
+
+    @classmethod
+    def poll(cls, context: bpy.types.Context) -> bool:
+        return polls.editable_scene(cls, context)
 
     def execute(self, context: bpy.types.Context) -> set[str]:
         from . import work
@@ -62,8 +66,9 @@ class MOCAP_OT_import_amc(_ImportMotion, bpy.types.Operator):
     filename_ext = ".amc"
     filter_glob: StringProperty(default="*.amc", options={"HIDDEN"})
     asf: StringProperty(name="ASF", subtype="FILE_PATH", description="Skeleton (empty: the .asf beside it)")
-    fps: FloatProperty(name="Frame Rate", min=1.0, max=1000.0, default=120.0,
-                       description="Frames per second of the AMC (not stored in the file; CMU: 120)")
+    fps: FloatProperty(name="Frame Rate", min=0.0, max=1000.0, default=0.0,
+                       description="Frames per second of the AMC. 0: the rate the file states (our AMC "
+                       "files: a '# fps' line), else the scene's (CMU clips are 120)")
 
 
 class _ExportMotion(ExportHelper):
@@ -76,7 +81,7 @@ class _ExportMotion(ExportHelper):
     @classmethod
     def poll(cls, context: bpy.types.Context) -> bool:
         ob = context.view_layer.objects.active
-        return ob is not None and ob.type == "ARMATURE"
+        return (ob is not None and ob.type == "ARMATURE") or polls.refuse(cls, "Select an armature to export")
 
     def execute(self, context: bpy.types.Context) -> set[str]:
         from . import work
@@ -110,6 +115,59 @@ class MOCAP_OT_export_amc(_ExportMotion, bpy.types.Operator):
     fmt = "amc"
 
 
+def _subject_to_export(context: bpy.types.Context):
+    """(mesh, armature): the active mesh if an armature deforms it, else the scene's Mocap subject."""
+    from ..subject import work as subject_work
+    from . import scene_export
+
+    ob = context.view_layer.objects.active
+    mesh = ob if ob is not None and ob.type == "MESH" else subject_work.subject_objects(context)[0]
+    arm = scene_export.driving_armature(mesh) if mesh is not None else None
+    return mesh, arm
+
+
+class MOCAP_OT_export_subject(ExportHelper, bpy.types.Operator):
+    """Export the subject (skinned, textured) with its animation as FBX or glTF (Blender's exporters)"""
+
+    bl_idname = "mocap.export_subject"
+    bl_label = "Export Subject (FBX / glTF)"
+    filename_ext = ".fbx"
+    filter_glob: StringProperty(default="*.fbx;*.glb;*.gltf", options={"HIDDEN"})
+    file_format: EnumProperty(name="Format", default="fbx", items=[
+        ("fbx", "FBX", "Autodesk FBX (MotionBuilder, Maya, Unreal, Unity)"),
+        ("glb", "glTF Binary (.glb)", "one file with the texture inside"),
+        ("gltf", "glTF Separate (.gltf)", "JSON, binary buffer and texture files")])
+
+    @classmethod
+    def poll(cls, context: bpy.types.Context) -> bool:
+        mesh, arm = _subject_to_export(context)
+        if arm is None:
+            cls.poll_message_set("Select a mesh driven by an armature (e.g. the tracked subject)")
+        return arm is not None
+
+    def check(self, context: bpy.types.Context) -> bool:
+        import os
+
+        self.filename_ext = "." + self.file_format
+        base, ext = os.path.splitext(self.filepath)
+        if ext.lower() != self.filename_ext:
+            self.filepath = base + self.filename_ext
+            return True
+        return False
+
+    def execute(self, context: bpy.types.Context) -> set[str]:
+        from . import scene_export
+
+        mesh, arm = _subject_to_export(context)
+        try:
+            scene_export.export_subject(context, mesh, arm, self.filepath, self.file_format)
+        except ERRORS as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        self.report({"INFO"}, f"wrote {self.filepath} ({mesh.name} driven by {arm.name})")
+        return {"FINISHED"}
+
+
 def menu_import(self, context: bpy.types.Context) -> None:
     self.layout.operator(MOCAP_OT_import_bvh.bl_idname, text="Motion Capture BVH (.bvh)")
     self.layout.operator(MOCAP_OT_import_amc.bl_idname, text="Motion Capture ASF/AMC (.asf/.amc)")
@@ -118,6 +176,8 @@ def menu_import(self, context: bpy.types.Context) -> None:
 def menu_export(self, context: bpy.types.Context) -> None:
     self.layout.operator(MOCAP_OT_export_bvh.bl_idname, text="Motion Capture BVH (.bvh)")
     self.layout.operator(MOCAP_OT_export_amc.bl_idname, text="Motion Capture ASF/AMC (.asf/.amc)")
+    self.layout.operator(MOCAP_OT_export_subject.bl_idname, text="Motion Capture Subject (.fbx/.glb)")
 
 
-classes = (MOCAP_OT_import_bvh, MOCAP_OT_import_amc, MOCAP_OT_export_bvh, MOCAP_OT_export_amc)
+classes = (MOCAP_OT_import_bvh, MOCAP_OT_import_amc, MOCAP_OT_export_bvh, MOCAP_OT_export_amc,
+           MOCAP_OT_export_subject)

@@ -6,7 +6,7 @@ import os
 
 import bpy
 
-from .. import backend
+from .. import backend, polls
 from ..jobs import JobOperator
 
 ERRORS = (ValueError, OSError, ImportError, backend.BackendError)
@@ -46,17 +46,20 @@ class MOCAP_OT_load_shape_space(bpy.types.Operator):
     bl_idname = "mocap.load_shape_space"
     bl_label = "Load Shape Space"
 
+    @classmethod
+    def poll(cls, context: bpy.types.Context) -> bool:
+        return context.scene is not None and polls.job_idle(cls, "shape_space")
+
     def execute(self, context: bpy.types.Context) -> set[str]:
         from . import work
 
         st = context.scene.mocap.subject
         try:
-            work.forget_space(st.shape_space_path)
-            space = work.load_space(st.shape_space_path)
+            text = work.describe(context, st.shape_space_path)
         except ERRORS as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
-        self.report({"INFO"}, work.describe_space(space))
+        self.report({"INFO"}, text)
         return {"FINISHED"}
 
 
@@ -68,6 +71,12 @@ class MOCAP_OT_make_subject(bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     from_folder: bpy.props.BoolProperty(name="From Subject Folder", default=False)
+
+    @classmethod
+    def poll(cls, context: bpy.types.Context) -> bool:
+        # the fit writes the subject folder, a shape-space build the shape space
+        return polls.editable_scene(cls, context) and polls.job_idle(cls, "init") and polls.job_idle(
+            cls, "shape_space")
 
     def execute(self, context: bpy.types.Context) -> set[str]:
         from . import work
@@ -84,10 +93,9 @@ class MOCAP_OT_make_subject(bpy.types.Operator):
                 work.remove_subject(context)
                 work.load_subject_folder(context, st.subject_dir)
             else:
-                space = work.load_space(st.shape_space_path)
                 mesh, arm = work.subject_objects(context)
-                if mesh is None or not work.reshape(context, space, work.features_of(st)):
-                    work.build_subject(context, space, work.features_of(st))
+                if mesh is None or not work.reshape(context, st.shape_space_path, work.features_of(st)):
+                    work.build_subject(context, st.shape_space_path, work.features_of(st))
         except ERRORS as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
@@ -100,6 +108,12 @@ class MOCAP_OT_fit_subject(JobOperator, bpy.types.Operator):
     bl_idname = "mocap.fit_subject"
     bl_label = "Fit Automatically"
     kind = "init"
+
+    @classmethod
+    def ready(cls, context: bpy.types.Context) -> bool:
+        m = context.scene.mocap
+        return polls.filled(cls, (m.session.session_dir, "session folder (Session panel)"),
+                            (m.subject.subject_dir, "subject folder the fit writes to"))
 
     def job_settings(self, context: bpy.types.Context):
         return context.scene.mocap.subject

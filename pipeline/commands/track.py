@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from pipeline.observe import SILHOUETTE_SOURCES
 from pipeline.optimise import METHODS, TRACKER_METHODS
 
 
@@ -50,6 +51,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--resolution", type=int, default=320, help="longer image side for tracking (default 320)"
     )
+    parser.add_argument(
+        "--silhouettes", choices=SILHOUETTE_SOURCES, default="auto",
+        help="auto: each camera's SESSION/masks where present, else its clean plate, else the temporal "
+        "median; masks: masks only; background: background subtraction only (default auto)",
+    )  # fmt: skip
     parser.add_argument("--frames", default=":", help="A:B frame range, 0-based, B exclusive (default all)")
     parser.add_argument("--calibration", type=Path, help="calibration file if not SESSION/calibration.toml")
     parser.add_argument("--seed", type=int, default=0)
@@ -72,25 +78,32 @@ def config_from_args(args: argparse.Namespace):
         long_side=args.resolution,
         seed=args.seed,
         reinit=not args.no_reinit,
+        silhouettes=args.silhouettes,
     )
 
 
-def run(args: argparse.Namespace) -> int:
-    from pipeline.core.progress import ProgressBar
+def track_from_args(args: argparse.Namespace, progress=None, *, resume: bool | None = None) -> dict:
+    """``track_session`` with the parsed options (also used by ``mocap batch``); returns the report."""
     from pipeline.track.run import track_session
 
     config = config_from_args(args)  # refuse bad settings before opening anything
-    report = track_session(
+    return track_session(
         args.session,
         args.subject,
         args.out,
         config,
         frames=args.frames,
-        resume=args.resume,
+        resume=args.resume if resume is None else resume,
         overlay=args.overlay,
         calibration=args.calibration,
-        progress=ProgressBar("track", unit="frames"),
+        progress=progress,
     )
+
+
+def run(args: argparse.Namespace) -> int:
+    from pipeline.core.progress import ProgressBar
+
+    report = track_from_args(args, ProgressBar("track", unit="frames"))
     t = report["totals"]
     print(f"tracked {t['frames']} frames, {t['seconds_per_frame']:.2f} s per frame -> {args.out}/motion.bvh")
     kp = report.get("keypoints")

@@ -592,9 +592,10 @@ LIKELIHOODS: dict[str, LikelihoodEntry] = {
     "gradual": LikelihoodEntry(GradualSampling),
     "compressive": LikelihoodEntry(CompressiveLikelihood, colour=True),
     # bounded per landmark (Geman-McClure). Measured on a 200x150 synthetic walk, 1 px landmark noise,
-    # 200 poses around the truth (0.1 rad, 3 cm): keypoints 0.06 at the truth, median 0.27 around it;
-    # relaxed silhouette 0.91 and 2.30. Weight 2 makes the two rise alike away from the optimum.
-    "keypoints": LikelihoodEntry(KeypointReprojection, 2.0, keypoints=True),
+    # 200 poses around the truth (0.1 rad, 3 cm): the keypoint term rises 0.21-0.19 from the truth, the
+    # relaxed silhouette 1.39 (before #12's silhouettes) / 1.74 (after). Weight 3 brings the two within
+    # a factor 2-3 of each other (tests/test_keypoints.py). The Pose2Sim figures used weight 2.
+    "keypoints": LikelihoodEntry(KeypointReprojection, 3.0, keypoints=True),
 }
 
 

@@ -49,6 +49,7 @@ from pipeline.body.skeleton import load_skeleton
 from pipeline.camera.model import triangulate
 from pipeline.core.errors import InputError
 from pipeline.core.progress import Progress, report
+from pipeline.observe import SILHOUETTE_SOURCES
 from pipeline.observe.keypoints import SessionKeypoints, load_session_keypoints
 from pipeline.observe.landmark_model import default_offsets, fit_offsets, save_offsets
 from pipeline.observe.likelihood import LIKELIHOODS, Likelihood, WeightedSum, make_likelihood
@@ -79,6 +80,7 @@ class InitConfig:
     long_side : image resolution (longer side) for the fit.
     fit_shape : run the shape stages.
     seed : random seed.
+    silhouettes : where the observed silhouettes come from (:data:`SILHOUETTE_SOURCES`).
     """
 
     particles: int = 60
@@ -93,8 +95,12 @@ class InitConfig:
     fit_shape: bool = True
     fit_energy: str = "xor"
     seed: int = 0
+    silhouettes: str = "auto"
 
     def __post_init__(self) -> None:
+        if self.silhouettes not in SILHOUETTE_SOURCES:
+            raise InputError(f"must be one of {', '.join(SILHOUETTE_SOURCES)}, not {self.silhouettes!r}",
+                             field="silhouettes")
         for name in ("particles", "layers", "shape_particles", "shape_layers"):
             if int(getattr(self, name)) < 2 and name.endswith("particles"):
                 raise InputError("need at least 2 particles", field=name)
@@ -344,7 +350,7 @@ def initialise(
             full[:, act] = x
             return lik(full)
 
-        res = CMAAnnealing(n_particles=config.particles).run(
+        res = CMAAnnealing.first_version(config.particles).run(  # its figures were tuned with it
             LayeredEnergy(_Adapter(energy_of, lik)),
             start[act],
             np.diag(sigma**2),
@@ -402,7 +408,7 @@ def initialise(
         span = shape.upper - shape.lower
         sigma = np.concatenate([0.15 * span, np.full(len(act), pose_sigma)])
         x0 = np.concatenate([features, pose[act]])
-        res = CMAAnnealing(n_particles=config.shape_particles).run(
+        res = CMAAnnealing.first_version(config.shape_particles).run(
             LayeredEnergy(_Adapter(energy_of, lik)), x0, np.diag(sigma**2),
             budget=config.shape_particles * config.shape_layers, bounds=Bounds(lo, hi), rng=rng,
         )  # fmt: skip
@@ -589,7 +595,10 @@ def run_init(
         shape = CapsuleShape()
     else:
         raise InputError(f"body must be pca, capsule or needle, not {body!r}", field="--body")
-    observer = Observer(session, ObservationConfig(long_side=config.long_side))
+    observer = Observer(
+        session, ObservationConfig(long_side=config.long_side, silhouettes=config.silhouettes)
+    )
+    observer.check_frames([frame])
     out = Path(out)
     snaps = out / "init"
     snaps.mkdir(parents=True, exist_ok=True)
@@ -613,6 +622,7 @@ def run_init(
         "features": dict(zip(shape.names, map(float, result.features), strict=True)),
         "standing_height_m": float(verts[:, 2].max() - verts[:, 2].min()),
         "stages": result.stages,
+        "silhouettes": observer.silhouette_report(),
     }
     gt = Path(session_path) / "gt" / "subject.json"
     if gt.is_file():

@@ -51,6 +51,7 @@ from pipeline.body.loader import Body
 from pipeline.core.atomic import atomic_save
 from pipeline.core.errors import InputError
 from pipeline.core.progress import Progress, report
+from pipeline.observe import SILHOUETTE_SOURCES
 from pipeline.observe.keypoints import SessionKeypoints
 from pipeline.observe.landmark_model import default_offsets
 from pipeline.observe.likelihood import (
@@ -123,8 +124,8 @@ class TrackConfig:
     particles : particles per layer.
     layers : annealing layers per frame (evaluations per frame = particles x layers).
     likelihoods : names from :data:`pipeline.observe.likelihood.LIKELIHOODS`, summed with their weights.
-    optimiser : a name of :data:`OPTIMISERS`: ``"cmaes"`` (Alg. 8), ``"cma_annealing"`` (Alg. 9) or
-        ``"apf"`` (Alg. 5).
+    optimiser : a name of :data:`OPTIMISERS`: ``"cmaes"`` (Alg. 8), ``"cma_annealing"`` (Alg. 9 as
+        written), ``"cma_annealing_first"`` (Alg. 9 as first read) or ``"apf"`` (Alg. 5).
     popsize : CMA-ES population per generation (``cmaes``, and any method whose population is a
         ``popsize``; the budget stays particles x layers).
     temporal : ``"random_walk"`` or ``"constant_velocity"``.
@@ -135,6 +136,9 @@ class TrackConfig:
     perturbation : ``"additive"`` (Gaussian noise on the angles) or ``"tangent"`` (3-DOF joints turned
         in the tangent space of their rotation, A.4.4).
     seed : random seed; frame ``t`` uses ``default_rng([seed, t])``.
+    silhouettes : where the observed silhouettes come from, one of
+        :data:`pipeline.observe.observations.SILHOUETTE_SOURCES` (``auto``: each camera's masks where
+        present, else its clean plate, else the temporal median).
     reinit : re-initialise lost frames from the landmark seed (needs ``SESSION/keypoints/``).
     reinit_share : a frame is lost when its median landmark distance exceeds this share of the
         image diagonal (0.03: 66 px at 1080x1920, about 16 cm at 3.5 m) ...
@@ -153,11 +157,15 @@ class TrackConfig:
     long_side: int = 320
     perturbation: str = "additive"
     seed: int = 0
+    silhouettes: str = "auto"
     reinit: bool = True
     reinit_share: float = 0.03
     reinit_energy: float = 3.0
 
     def __post_init__(self) -> None:
+        if self.silhouettes not in SILHOUETTE_SOURCES:
+            raise InputError(f"must be one of {', '.join(SILHOUETTE_SOURCES)}, not {self.silhouettes!r}",
+                             field="silhouettes")
         if not 2 <= self.particles <= 100_000:
             raise InputError(f"must be in [2, 100000], got {self.particles}", field="particles")
         if not 1 <= self.layers <= 1000:
