@@ -134,7 +134,10 @@ def test_a_view_on_another_person_is_dropped(walk, tmp_path):
     assert out["dropped"] == {"cam_0": 0, "cam_1": 0, "cam_2": 2, "cam_3": 0}
     kp = load_session_keypoints(root, s2.cameras, s2.n_frames)
     assert np.isnan(kp.xy[2, :2]).all() and np.isfinite(kp.xy[[0, 1, 3], :2][:, :, MODEL_INDICES]).all()
-    assert not mask_path(root, "cam_2", 0).exists() and mask_path(root, "cam_1", 0).exists()
+    # the dropped view's mask is held from its previous frame (empty at the first): never the other person
+    assert not (cv2.imread(str(mask_path(root, "cam_2", 0)), 0) > 127).any()
+    assert not (cv2.imread(str(mask_path(root, "cam_2", 1)), 0) > 127).any()
+    assert (cv2.imread(str(mask_path(root, "cam_1", 0)), 0) > 127).any()
     pts = triangulate_ransac(s2.cameras, *kp.frame(0))[0]
     assert np.isfinite(pts[MODEL_INDICES]).all()
 

@@ -3,8 +3,9 @@
 Writes, for every camera ``<cam>`` and frame ``f`` of the range:
 
 - ``SESSION/masks/<cam>/<f:06d>.png``: 8-bit, 255 = person (> 127 counts as person), the
-  detector's segmentation thresholded at 0.5; an empty mask where the detector finds nobody;
-  no file where the view was dropped (below);
+  detector's segmentation thresholded at 0.5; an empty mask where the detector finds nobody; the
+  camera's previous mask where the view was dropped (below: the session's mask loader wants a
+  file for every frame);
 - ``SESSION/keypoints/<cam>.npz``: the 33 landmarks (:mod:`pipeline.observe.keypoints`), pixels
   at the camera's full resolution; NaN where nobody was found or the view was dropped.
 
@@ -12,10 +13,10 @@ Frames are processed in order, all cameras of a frame together, one detector per
 tracks the person from frame to frame in its video mode). After each frame the landmarks of the
 views are triangulated by RANSAC (:func:`~pipeline.observe.landmark_model.triangulate_ransac`);
 a view whose landmarks are mostly outliers followed someone else (the Pose2Sim demo's cam01 has a
-second person) and is dropped for that frame. Each file is written atomically (temporary file,
-then rename): a crash or a video that fails mid-way leaves whole files only, and the keypoint files
-hold exactly the frames done, so a second run resumes (frames already in the keypoint files are
-skipped).
+second person) and is dropped for that frame (NaN landmarks, the previous mask held). Each file
+is written atomically (temporary file, then rename): a crash or a video that fails mid-way leaves
+whole files only, and the keypoint files hold exactly the frames done, so a second run resumes
+(frames already in the keypoint files are skipped).
 
 The detector is MediaPipe BlazePose (``mediapipe==0.10.14``, the ``[segment]`` extra: its wheel
 bundles the landmark model with a segmentation head, so it runs offline), imported lazily; any
@@ -214,11 +215,17 @@ def segment_session(
                     for lst in (rows[c].frames, rows[c].xy, rows[c].vis):
                         del lst[k]
                 if bad[c]:
+                    # the session's mask loader wants a file per frame: the camera's last mask stands
+                    # in (the person moves little between frames), an empty one at the first frame
                     summary["dropped"][cam.name] += 1
                     log.info(
                         "frame %d, camera %s: the detector followed someone else; view dropped", f, cam.name
                     )
-                    mask_path(root, cam.name, f).unlink(missing_ok=True)
+                    prev = mask_path(root, cam.name, f - 1)
+                    held = cv2.imread(str(prev), cv2.IMREAD_GRAYSCALE) if prev.is_file() else None
+                    if held is None or held.shape != (cam.height, cam.width):
+                        held = np.zeros((cam.height, cam.width), np.uint8)
+                    _write_mask(mask_path(root, cam.name, f), held)
                     rows[c].add(
                         f, np.full((N_LANDMARKS, 2), np.nan, np.float32), np.zeros(N_LANDMARKS, np.float32)
                     )
