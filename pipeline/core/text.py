@@ -9,6 +9,7 @@ ends (``\\r`` alone) turned into ``\\n``; CRLF is left to the parsers, which acc
 from __future__ import annotations
 
 import os
+import stat
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -16,13 +17,40 @@ from typing import Any
 from pipeline.core.errors import InputError, MissingInputError
 
 
-def read_text(path: str | os.PathLike) -> str:
-    """The whole text of ``path``.
+def check_regular_file(path: str | os.PathLike) -> None:
+    """Refuse anything but an existing regular file (a named pipe would block the reader forever).
 
     Raises
     ------
-    MissingInputError if there is no such file; InputError if ``path`` is a folder.
+    MissingInputError if there is no such file; InputError if ``path`` is a folder, a pipe, a device...
     """
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        raise MissingInputError("no such file", path=path) from None
+    except NotADirectoryError:
+        raise MissingInputError("no such file (a parent is not a folder)", path=path) from None
+    if stat.S_ISDIR(mode):
+        raise InputError("is a folder, expected a file", path=path)
+    if not stat.S_ISREG(mode):
+        kind = "a named pipe (FIFO)" if stat.S_ISFIFO(mode) else "not a regular file"
+        raise InputError(f"is {kind}, expected a regular file", path=path)
+
+
+def decode_text(raw: bytes) -> str:
+    """Bytes of a motion file as text: UTF-8 (a byte-order mark dropped), bad bytes replaced."""
+    text = raw.decode("utf-8", errors="replace")
+    return text[1:] if text.startswith("\ufeff") else text
+
+
+def read_text(path: str | os.PathLike) -> str:
+    """The whole text of ``path`` (a UTF-8 byte-order mark is dropped).
+
+    Raises
+    ------
+    MissingInputError if there is no such file; InputError if ``path`` is a folder or not a regular file.
+    """
+    check_regular_file(path)
     try:
         with open(path, "rb") as fh:
             raw = fh.read()
@@ -30,7 +58,7 @@ def read_text(path: str | os.PathLike) -> str:
         raise MissingInputError("no such file", path=path) from None
     except IsADirectoryError:
         raise InputError("is a folder, expected a file", path=path) from None
-    text = raw.decode("utf-8", errors="replace")
+    text = decode_text(raw)
     if "\n" not in text and "\r" in text:  # old Mac line ends
         text = text.replace("\r", "\n")
     return text

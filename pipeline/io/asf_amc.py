@@ -47,6 +47,7 @@ from pipeline.core.errors import InputError, MissingInputError
 from pipeline.core.text import read_text
 from pipeline.io.bvh import dfs_sorted, to_bvh_motion
 from pipeline.io.motion import (
+    MAX_CHANNEL_VALUE,
     POSITION_CHANNELS,
     ROTATION_CHANNELS,
     Joint,
@@ -586,9 +587,24 @@ def parse_amc_reference(
                     path=spath,
                     line=ln,
                 )
+            if abs(v) > MAX_CHANNEL_VALUE:
+                channel = skeleton.joints[skeleton.index(name)].channels[c]
+                raise InputError(
+                    f"bone {name!r}: value {c + 1} ({channel}) is {t[:40]}, beyond any motion "
+                    f"(|value| <= {MAX_CHANNEL_VALUE:g})",
+                    path=spath,
+                    line=ln,
+                    field=f"{name}.{channel}",
+                )
             row[start + c] = v
         seen.add(name)
     finish()
+    if not rows:
+        raise InputError(
+            "no frames: expected a frame number (1, 2, ...) followed by one line per bone",
+            path=spath,
+            line=first + len(lines) - 1,
+        )
     values = np.array(rows).reshape(len(rows), skeleton.num_channels)
     f = _angle_factor(skeleton, radians)
     if f != 1.0:
@@ -670,7 +686,7 @@ def _parse_amc_fast(
             flat = np.loadtxt(numbers.split("\n"), dtype=np.float64, ndmin=2, comments=None)
         except ValueError:
             return None
-        if flat.shape != (nframes, count) or not np.all(np.isfinite(flat)):
+        if flat.shape != (nframes, count) or not np.all(np.abs(flat) <= MAX_CHANNEL_VALUE):  # NaN too
             return None
         values[:, start : start + count] = flat
     return values

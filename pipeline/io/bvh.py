@@ -12,8 +12,11 @@ Conventions (DESIGN.md section 3)
   declared channels, bit for bit), fixed ``%.6f``, ``"\\n"`` line ends, tabs, and keeps Euler angles
   continuous frame to frame. It writes through :func:`pipeline.core.atomic.atomic_write`.
 
-Reading is fast: the MOTION block is converted by numpy in one call; line-by-line checking that names
-the file, line and what was expected runs only when that fails. :func:`parse_bvh_reference` is the
+Reading is fast and streams: the file is read line by line, the MOTION block converted by numpy a chunk
+of lines at a time (only the frames asked for are kept, so memory grows with those alone); line-by-line
+checking that names the file, line, joint and channel runs only when a chunk fails. The hierarchy is
+parsed with an explicit stack (any depth). Values beyond :data:`~pipeline.io.motion.MAX_CHANNEL_VALUE`
+are refused. :func:`parse_bvh_reference` is the
 slow readable line-by-line reader the fast one is tested against.
 """
 
@@ -22,14 +25,16 @@ from __future__ import annotations
 import logging
 import os
 import re
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from pipeline.core.atomic import atomic_write
 from pipeline.core.errors import InputError
-from pipeline.core.text import read_text
+from pipeline.core.text import check_regular_file, decode_text, read_text
 from pipeline.io.motion import (
+    MAX_CHANNEL_VALUE,
     POSITION_CHANNELS,
     ROTATION_CHANNELS,
     Joint,
@@ -37,6 +42,7 @@ from pipeline.io.motion import (
     Skeleton,
     canonical_channel,
     make_euler_continuous,
+    parse_frame_range,
     parse_length_unit,
 )
 from pipeline.io.motion_fk import local_transforms
@@ -101,109 +107,133 @@ def _is_float(token: str) -> bool:
     return True
 
 
-def _parse_joint(header: _Header, nodes: list[_Node], parent: int, name: str, line: int) -> None:
-    node = _Node(name=name, parent=parent, line=line)
-    nodes.append(node)
-    me = len(nodes) - 1
+def _open_joint(header: _Header, nodes: list[_Node], parent: int, name: str, line: int) -> int:
+    nodes.append(_Node(name=name, parent=parent, line=line))
     ln, tok = header.next("'{'")
     if tok != ["{"]:
         raise header.error(f"expected '{{' after JOINT {name}, found {' '.join(tok)!r}", ln)
-    while True:
-        ln, tok = header.next(f"'}}' closing joint {name}")
+    return len(nodes) - 1
+
+
+def _parse_channels(header: _Header, node: _Node, tok: list[str], ln: int) -> None:
+    if len(tok) < 2 or not tok[1].isdigit():
+        raise header.error("expected CHANNELS N followed by N channel names", ln)
+    n = int(tok[1])
+    if len(tok) - 2 != n:
+        raise header.error(f"CHANNELS {n} lists {len(tok) - 2} channel names", ln)
+    for c in tok[2:]:
+        canon = canonical_channel(c)
+        if canon is None or canon == "length":
+            raise header.error(
+                f"unknown channel {c!r}; expected Xposition Yposition Zposition Xrotation Yrotation "
+                "Zrotation",
+                ln,
+            )
+        if canon in node.channels:
+            raise header.error(f"channel {c} repeated", ln)
+        node.channels.append(canon)
+
+
+def _parse_end_site(header: _Header, node: _Node, tok: list[str], ln: int) -> None:
+    if len(tok) < 2 or tok[1].upper() != "SITE":
+        raise header.error(f"expected 'End Site', found {' '.join(tok)!r}", ln)
+    ln2, tok2 = header.next("'{' after End Site")
+    if tok2 != ["{"]:
+        raise header.error(f"expected '{{' after End Site, found {' '.join(tok2)!r}", ln2)
+    ln3, tok3 = header.next("OFFSET in End Site")
+    if tok3[0].upper() != "OFFSET":
+        raise header.error(f"expected OFFSET in End Site, found {' '.join(tok3)!r}", ln3)
+    node.end_site = _floats(tok3[1:], 3, "OFFSET", header, ln3)
+    ln4, tok4 = header.next("'}' closing End Site")
+    if tok4 != ["}"]:
+        raise header.error(f"expected '}}' closing End Site, found {' '.join(tok4)!r}", ln4)
+
+
+def _parse_hierarchy(header: _Header, root: str, line: int) -> list[_Node]:
+    """The joints of the ROOT block, depth first, with an explicit stack (any depth, no recursion)."""
+    nodes: list[_Node] = []
+    stack = [_open_joint(header, nodes, -1, root, line)]
+    while stack:
+        me = stack[-1]
+        node = nodes[me]
+        ln, tok = header.next(f"'}}' closing joint {node.name}")
         key = tok[0].upper()
         if key == "OFFSET":
             node.offset = _floats(tok[1:], 3, "OFFSET", header, ln)
         elif key == "CHANNELS":
-            if len(tok) < 2 or not tok[1].isdigit():
-                raise header.error("expected CHANNELS N followed by N channel names", ln)
-            n = int(tok[1])
-            if len(tok) - 2 != n:
-                raise header.error(f"CHANNELS {n} lists {len(tok) - 2} channel names", ln)
-            for c in tok[2:]:
-                canon = canonical_channel(c)
-                if canon is None or canon == "length":
-                    raise header.error(
-                        f"unknown channel {c!r}; expected Xposition Yposition Zposition Xrotation Yrotation "
-                        "Zrotation",
-                        ln,
-                    )
-                if canon in node.channels:
-                    raise header.error(f"channel {c} repeated", ln)
-                node.channels.append(canon)
+            _parse_channels(header, node, tok, ln)
         elif key == "JOINT":
             if len(tok) < 2:
                 raise header.error("expected a joint name after JOINT", ln)
-            _parse_joint(header, nodes, me, " ".join(tok[1:]), ln)
+            stack.append(_open_joint(header, nodes, me, " ".join(tok[1:]), ln))
         elif key == "END":
-            if len(tok) < 2 or tok[1].upper() != "SITE":
-                raise header.error(f"expected 'End Site', found {' '.join(tok)!r}", ln)
-            ln2, tok2 = header.next("'{' after End Site")
-            if tok2 != ["{"]:
-                raise header.error(f"expected '{{' after End Site, found {' '.join(tok2)!r}", ln2)
-            ln3, tok3 = header.next("OFFSET in End Site")
-            if tok3[0].upper() != "OFFSET":
-                raise header.error(f"expected OFFSET in End Site, found {' '.join(tok3)!r}", ln3)
-            node.end_site = _floats(tok3[1:], 3, "OFFSET", header, ln3)
-            ln4, tok4 = header.next("'}' closing End Site")
-            if tok4 != ["}"]:
-                raise header.error(f"expected '}}' closing End Site, found {' '.join(tok4)!r}", ln4)
+            _parse_end_site(header, node, tok, ln)
         elif key == "}":
-            break
+            if node.offset is None:
+                raise header.error(f"joint {node.name} has no OFFSET", node.line)
+            stack.pop()
         else:
             raise header.error(
-                f"expected OFFSET, CHANNELS, JOINT, End Site or '}}' in joint {name}, "
+                f"expected OFFSET, CHANNELS, JOINT, End Site or '}}' in joint {node.name}, "
                 f"found {' '.join(tok)!r}",
                 ln,
             )
-    if node.offset is None:
-        raise header.error(f"joint {name} has no OFFSET", node.line)
+    return nodes
 
 
-_MOTION_RE = re.compile(r"^[ \t]*MOTION[ \t\r]*$", re.MULTILINE | re.IGNORECASE)
+_MOTION_RE = re.compile(r"[ \t]*MOTION[ \t\r]*", re.IGNORECASE)
+
+# (1-based line number, line) pairs: the file is read through these, so that a large file streams
+NumberedLines = Iterator[tuple[int, str]]
 
 
-def _split_sections(text: str, path: str | None) -> tuple[list[str], int, list[str], int]:
-    """Header lines, MOTION line number, the lines after MOTION, and the line number of the first of them."""
-    m = _MOTION_RE.search(text)
-    first = text.lstrip().split(None, 1)[0] if text.strip() else ""
-    if first.upper() != "HIERARCHY":
-        line = text[: len(text) - len(text.lstrip())].count("\n") + 1
-        raise InputError(
-            f"expected 'HIERARCHY' at the start of a BVH file, found {first[:40]!r}", path=path, line=line
-        )
-    if m is None:
-        nlines = text.count("\n") + 1
-        raise InputError(
-            "no MOTION section: expected 'MOTION' after the HIERARCHY block (truncated file?)",
-            path=path,
-            line=nlines,
-        )
-    head = text[: m.start()]
-    motion_line = head.count("\n") + 1
-    return head.split("\n"), motion_line, text[m.end() + 1 :].split("\n"), motion_line + 1
+def _split_sections(lines: NumberedLines, path: str | None) -> tuple[list[str], int]:
+    """Header lines (up to MOTION) and the MOTION line's number; ``lines`` is left just after it."""
+    head: list[str] = []
+    started = False
+    for ln, line in lines:
+        if not started:
+            if not line.strip():
+                head.append(line)
+                continue
+            first = line.split(None, 1)[0]
+            if first.upper() != "HIERARCHY":
+                what = f"expected 'HIERARCHY' at the start of a BVH file, found {first[:40]!r}"
+                raise InputError(what, path=path, line=ln)
+            started = True
+        if _MOTION_RE.fullmatch(line):
+            return head, ln
+        head.append(line)
+    if not started:
+        raise InputError("expected 'HIERARCHY' at the start of a BVH file, found ''", path=path, line=1)
+    raise InputError(
+        "no MOTION section: expected 'MOTION' after the HIERARCHY block (truncated file?)",
+        path=path,
+        line=len(head),
+    )
 
 
-def _parse_header(text: str, path: str | None) -> tuple[list[_Node], int, float, list[str], int]:
-    head_lines, motion_line, rest, rest_line = _split_sections(text, path)
+def _parse_header(lines: NumberedLines, path: str | None) -> tuple[list[_Node], int, float, int]:
+    """Joints, declared frame count, frame time, and the line number of 'Frame Time'."""
+    head_lines, motion_line = _split_sections(lines, path)
     header = _Header(head_lines, path)
-    ln, tok = header.next("HIERARCHY")
+    header.next("HIERARCHY")
     ln, tok = header.next("ROOT")
     if tok[0].upper() != "ROOT" or len(tok) < 2:
         raise header.error(f"expected 'ROOT name', found {' '.join(tok)!r}", ln)
-    nodes: list[_Node] = []
-    _parse_joint(header, nodes, -1, " ".join(tok[1:]), ln)
+    nodes = _parse_hierarchy(header, " ".join(tok[1:]), ln)
     if header.pos < len(header.items):
         ln, tok = header.items[header.pos]
         if tok[0].upper() == "ROOT":
             raise header.error("a second ROOT: only single-skeleton BVH files are supported", ln)
         raise header.error(f"expected MOTION after the hierarchy, found {' '.join(tok)!r}", ln)
     # Frames: N / Frame Time: t
-    meta: list[tuple[int, str]] = []
-    i = 0
-    while len(meta) < 2 and i < len(rest):
-        if rest[i].strip():
-            meta.append((rest_line + i, rest[i].strip()))
-        i += 1
+    meta = []
+    for ln, line in lines:
+        if line.strip():
+            meta.append((ln, line.strip()))
+            if len(meta) == 2:
+                break
     if len(meta) < 1:
         raise InputError("file ends after MOTION: expected 'Frames: N'", path=path, line=motion_line)
     ln, s = meta[0]
@@ -220,7 +250,7 @@ def _parse_header(text: str, path: str | None) -> tuple[list[_Node], int, float,
         raise InputError(
             f"expected 'Frame Time: seconds' with a positive number, found {s[:60]!r}", path=path, line=ln
         )
-    return nodes, nframes, frame_time, rest[i:], rest_line + i
+    return nodes, nframes, frame_time, ln
 
 
 def _build_skeleton(nodes: list[_Node], scale: float, path: str | None) -> Skeleton:
@@ -242,88 +272,197 @@ def _build_skeleton(nodes: list[_Node], scale: float, path: str | None) -> Skele
     return Skeleton(tuple(joints), scale=scale, meta={"format": "bvh"})
 
 
-def _motion_error(
-    lines: list[str], first_line: int, nframes: int, nchan: int, path: str | None
-) -> InputError:
-    """Locate the first problem in the MOTION lines (the slow path, only after the fast one failed)."""
-    frame = 0
-    for k, line in enumerate(lines):
-        tok = line.split()
-        if not tok:
-            continue
-        ln = first_line + k
-        if frame >= nframes:
-            return InputError(f"more frame lines than 'Frames: {nframes}' declares", path=path, line=ln)
-        if len(tok) != nchan:
-            hint = " (truncated file?)" if len(tok) < nchan and k == len(lines) - 1 else ""
+def _line_error(
+    tok: list[str], ln: int, frame: int, columns: list[str], path: str | None, last: bool
+) -> InputError | None:
+    """What is wrong with one frame line, or None (the slow path, only after the fast one failed)."""
+    nchan = len(columns)
+    if len(tok) != nchan:
+        hint = " (truncated file?)" if len(tok) < nchan and last else ""
+        return InputError(
+            f"frame {frame}: expected {nchan} values (one per channel), found {len(tok)}{hint}",
+            path=path,
+            line=ln,
+        )
+    for c, t in enumerate(tok):
+        try:
+            v = float(t)
+        except ValueError:
             return InputError(
-                f"frame {frame}: expected {nchan} values (one per channel), found {len(tok)}{hint}",
+                f"frame {frame}: expected a number for value {c + 1}, found {t[:40]!r} ({columns[c]})",
                 path=path,
                 line=ln,
             )
-        for c, t in enumerate(tok):
-            try:
-                v = float(t)
-            except ValueError:
-                return InputError(
-                    f"frame {frame}: expected a number for value {c + 1}, found {t[:40]!r}",
-                    path=path,
-                    line=ln,
-                )
-            if not np.isfinite(v):
-                return InputError(
-                    f"frame {frame}: expected a finite number for value {c + 1}, found {t!r}",
-                    path=path,
-                    line=ln,
-                )
-        frame += 1
-    last = first_line + max(len(lines) - 1, 0)
+        if not np.isfinite(v):
+            return InputError(
+                f"frame {frame}: expected a finite number for value {c + 1}, found {t!r} ({columns[c]})",
+                path=path,
+                line=ln,
+            )
+        if abs(v) > MAX_CHANNEL_VALUE:
+            return InputError(
+                f"frame {frame}: value {c + 1} ({columns[c]}) is {t[:40]}, beyond any motion "
+                f"(|value| <= {MAX_CHANNEL_VALUE:g})",
+                path=path,
+                line=ln,
+                field=columns[c],
+            )
+    return None
+
+
+def _motion_error(
+    numbered: list[tuple[int, str]],
+    frame0: int,
+    nframes: int,
+    columns: list[str],
+    path: str | None,
+    last: bool,
+) -> InputError | None:
+    """Locate the first problem in the frame lines ``numbered`` (frame ``frame0`` first)."""
+    for k, (ln, line) in enumerate(numbered):
+        frame = frame0 + k
+        if frame >= nframes:
+            return InputError(f"more frame lines than 'Frames: {nframes}' declares", path=path, line=ln)
+        err = _line_error(line.split(), ln, frame, columns, path, last and k == len(numbered) - 1)
+        if err is not None:
+            return err
+    return None  # numbers float() reads and numpy does not (e.g. "1_000")
+
+
+def _ends_early(frame: int, nframes: int, path: str | None, line: int) -> InputError:
     return InputError(
         f"file ends after {frame} frames: expected {nframes} frames ('Frames: {nframes}'; truncated file?)",
         path=path,
-        line=last,
+        line=line,
     )
 
 
-def parse_bvh(text: str, *, path: str | os.PathLike | None = None, units: str | float = "cm") -> Motion:
-    """Parse BVH text into a :class:`Motion` (fast path: numpy converts the MOTION block in one call).
+_CHUNK = 4096  # frame lines converted per numpy call: bounded memory whatever the file's length
+
+
+def _read_frames(
+    lines: NumberedLines,
+    nframes: int,
+    skeleton: Skeleton,
+    path: str | None,
+    keep: tuple[int, int],
+    last_line: int,
+) -> np.ndarray:
+    """The MOTION values of frames ``keep[0]`` to ``keep[1] - 1``; every frame line is checked.
+
+    Fast path: numpy converts a chunk of lines at once; when a chunk fails, the line-by-line checker
+    names the file, line, joint and channel.
+    """
+    columns = skeleton.column_names()
+    nchan = len(columns)
+    start, stop = keep
+    kept: list[np.ndarray] = []
+    frame = 0
+    chunk: list[tuple[int, str]] = []
+
+    def convert(chunk: list[tuple[int, str]], last: bool) -> None:
+        nonlocal frame
+        values = None
+        if frame + len(chunk) <= nframes and nchan > 0:
+            try:
+                values = np.loadtxt([s for _, s in chunk], dtype=np.float64, ndmin=2, comments=None)
+            except ValueError:
+                values = None
+            if values is not None and (
+                values.shape != (len(chunk), nchan)
+                or not np.all(np.abs(values) <= MAX_CHANNEL_VALUE)  # False for NaN too
+            ):
+                values = None
+        if values is None:
+            err = _motion_error(chunk, frame, nframes, columns, path, last)
+            if err is not None:
+                raise err
+            values = np.array([[float(t) for t in s.split()] for _, s in chunk]).reshape(len(chunk), nchan)
+        lo, hi = max(start - frame, 0), min(stop - frame, len(chunk))
+        if lo < hi:
+            kept.append(values[lo:hi])
+        frame += len(chunk)
+
+    for ln, line in lines:
+        last_line = ln
+        if line.strip():
+            chunk.append((ln, line))
+            if len(chunk) == _CHUNK:
+                convert(chunk, False)
+                chunk = []
+    if chunk:
+        convert(chunk, True)
+    if frame != nframes:
+        raise _ends_early(frame, nframes, path, last_line)
+    return np.concatenate(kept) if kept else np.zeros((0, nchan))
+
+
+def _frame_range(frames: str | tuple[int, int] | None, nframes: int) -> tuple[int, int]:
+    if frames is None:
+        return 0, nframes
+    if isinstance(frames, str):
+        return parse_frame_range(frames, nframes, "--frames")
+    return frames
+
+
+def _parse_lines(
+    lines: NumberedLines,
+    path: str | os.PathLike | None,
+    units: str | float,
+    frames: str | tuple[int, int] | None,
+) -> Motion:
+    spath = None if path is None else os.fspath(path)
+    scale = parse_length_unit(units, "units")
+    nodes, nframes, frame_time, meta_line = _parse_header(lines, spath)
+    skeleton = _build_skeleton(nodes, scale, spath)
+    keep = _frame_range(frames, nframes)
+    values = _read_frames(lines, nframes, skeleton, spath, keep, meta_line)
+    return Motion(skeleton, values, frame_time)
+
+
+def _numbered(lines: Iterable[str]) -> NumberedLines:
+    for i, line in enumerate(lines):
+        yield i + 1, line.rstrip("\r\n")
+
+
+def parse_bvh(
+    text: str,
+    *,
+    path: str | os.PathLike | None = None,
+    units: str | float = "cm",
+    frames: str | tuple[int, int] | None = None,
+) -> Motion:
+    """Parse BVH text into a :class:`Motion` (fast path: numpy converts the MOTION block in chunks).
 
     Parameters
     ----------
     text : the whole file.
     path : used in error messages.
     units : the file's length unit (``"cm"`` default, ``"m"``, ``"mm"``, ``"in"`` or metres per unit).
+    frames : keep only these frames: ``"A:B"`` (0-based, B exclusive, as ``--frames``) or
+        ``(start, stop)``; every frame line is still checked.
 
     Raises
     ------
-    InputError naming the file, line and what was expected.
+    InputError naming the file, line and what was expected (for a bad value: the joint and channel).
     """
-    spath = None if path is None else os.fspath(path)
-    scale = parse_length_unit(units, "units")
-    nodes, nframes, frame_time, lines, first = _parse_header(text, spath)
-    skeleton = _build_skeleton(nodes, scale, spath)
-    nchan = skeleton.num_channels
-    body = [ln for ln in lines if ln.strip()]
-    values = None
-    if len(body) == nframes and nframes > 0 and nchan > 0:
-        try:
-            values = np.loadtxt(body, dtype=np.float64, ndmin=2, comments=None)
-        except ValueError:
-            values = None
-        if values is not None and (values.shape != (nframes, nchan) or not np.all(np.isfinite(values))):
-            values = None
-    elif nframes == 0 and not body:
-        values = np.zeros((0, nchan))
-    elif nchan == 0 and all(not ln.strip() for ln in lines) and nframes == 0:
-        values = np.zeros((0, 0))
-    if values is None:  # something is off: the line-by-line reader names the file, line and problem
-        return parse_bvh_reference(text, path=path, units=units)
-    return Motion(skeleton, values, frame_time)
+    if text.startswith("\ufeff"):
+        text = text[1:]
+    return _parse_lines(_numbered(text.split("\n")), path, units, frames)
 
 
-def read_bvh(path: str | os.PathLike, *, units: str | float = "cm") -> Motion:
-    """Read a BVH file (see :func:`parse_bvh`)."""
-    return parse_bvh(read_text(path), path=path, units=units)
+def read_bvh(
+    path: str | os.PathLike, *, units: str | float = "cm", frames: str | tuple[int, int] | None = None
+) -> Motion:
+    """Read a BVH file (see :func:`parse_bvh`), streaming: memory grows with the frames kept only."""
+    check_regular_file(path)
+    with open(path, "rb") as fh:
+        head = fh.read(1 << 16)
+        if b"\r" in head and b"\n" not in head:  # old Mac line ends: the text reader converts them
+            return parse_bvh(read_text(path), path=path, units=units, frames=frames)
+        fh.seek(0)
+        texts = (decode_text(raw) if i == 0 else raw.decode("utf-8", "replace") for i, raw in enumerate(fh))
+        return _parse_lines(_numbered(texts), path, units, frames)
 
 
 def parse_bvh_reference(
@@ -331,27 +470,25 @@ def parse_bvh_reference(
 ) -> Motion:
     """Slow readable reference reader: the MOTION block line by line with ``float()`` per token."""
     spath = None if path is None else os.fspath(path)
-    nodes, nframes, frame_time, lines, first = _parse_header(text, spath)
+    lines = _numbered(text.removeprefix("\ufeff").split("\n"))
+    nodes, nframes, frame_time, meta_line = _parse_header(lines, spath)
     skeleton = _build_skeleton(nodes, parse_length_unit(units, "units"), spath)
+    columns = skeleton.column_names()
     rows = []
-    for line in lines:
+    last = meta_line
+    numbered = [(ln, line) for ln, line in lines if line.strip()]
+    for k, (ln, line) in enumerate(numbered):
+        last = ln
+        if len(rows) >= nframes:
+            raise InputError(f"more frame lines than 'Frames: {nframes}' declares", path=spath, line=ln)
         tok = line.split()
-        if not tok:
-            continue
-        row = []
-        for t in tok:
-            try:
-                row.append(float(t))
-            except ValueError:
-                raise _motion_error(lines, first, nframes, skeleton.num_channels, spath) from None
-        if len(row) != skeleton.num_channels or not all(np.isfinite(row)) or len(rows) >= nframes:
-            raise _motion_error(lines, first, nframes, skeleton.num_channels, spath)
-        rows.append(row)
+        err = _line_error(tok, ln, len(rows), columns, spath, k == len(numbered) - 1)
+        if err is not None:
+            raise err
+        rows.append([float(t) for t in tok])
     if len(rows) != nframes:
-        raise _motion_error(lines, first, nframes, skeleton.num_channels, spath)
-    return Motion(
-        skeleton, np.array(rows, dtype=np.float64).reshape(nframes, skeleton.num_channels), frame_time
-    )
+        raise _ends_early(len(rows), nframes, spath, last)
+    return Motion(skeleton, np.array(rows, dtype=np.float64).reshape(nframes, len(columns)), frame_time)
 
 
 # --------------------------------------------------------------------------------------------- writing
@@ -486,24 +623,27 @@ def format_bvh(motion: Motion, *, units: str | float = "cm", order: str | None =
     skel = m.skeleton
     out: list[str] = ["HIERARCHY"]
 
-    def emit(j: int, depth: int) -> None:
+    kids = _children(skel)
+    stack: list[tuple[int, int, bool]] = [(0, 0, False)]  # (joint, depth, closing); no recursion
+    while stack:
+        j, depth, closing = stack.pop()
         joint = skel.joints[j]
-        ind = "\t" * depth
+        ind = "\t" * min(depth, _MAX_INDENT)
+        if closing:
+            if joint.end_site is not None:
+                out.append(f"{ind}\tEnd Site")
+                out.append(f"{ind}\t{{")
+                out.append(f"{ind}\t\tOFFSET {_fmt(joint.end_site)}")
+                out.append(f"{ind}\t}}")
+            out.append(f"{ind}}}")
+            continue
         out.append(f"{ind}{'ROOT' if joint.parent < 0 else 'JOINT'} {joint.name}")
         out.append(f"{ind}{{")
         out.append(f"{ind}\tOFFSET {_fmt(joint.offset)}")
         out.append(f"{ind}\tCHANNELS {len(joint.channels)}" + "".join(f" {c}" for c in joint.channels))
-        kids = skel.children(j)
-        for k in kids:
-            emit(k, depth + 1)
-        if joint.end_site is not None:
-            out.append(f"{ind}\tEnd Site")
-            out.append(f"{ind}\t{{")
-            out.append(f"{ind}\t\tOFFSET {_fmt(joint.end_site)}")
-            out.append(f"{ind}\t}}")
-        out.append(f"{ind}}}")
+        stack.append((j, depth, True))
+        stack.extend((k, depth + 1, False) for k in reversed(kids[j]))
 
-    emit(0, 0)
     if _dfs_order(skel) != list(range(len(skel.joints))):
         raise InputError("joints are not in depth-first order; BVH columns would not match", field="joints")
     out.append("MOTION")
@@ -515,15 +655,25 @@ def format_bvh(motion: Motion, *, units: str | float = "cm", order: str | None =
     return "\n".join(out) + "\n"
 
 
+_MAX_INDENT = 64  # tabs: deeper joints are written at this indentation (a 10,000-deep chain stays small)
+
+
+def _children(skel: Skeleton) -> list[list[int]]:
+    kids: list[list[int]] = [[] for _ in skel.joints]
+    for i, j in enumerate(skel.joints):
+        if j.parent >= 0:
+            kids[j.parent].append(i)
+    return kids
+
+
 def _dfs_order(skel: Skeleton) -> list[int]:
+    kids = _children(skel)
     order: list[int] = []
-
-    def visit(j: int) -> None:
+    stack = [0]
+    while stack:  # depth first without recursion
+        j = stack.pop()
         order.append(j)
-        for k in skel.children(j):
-            visit(k)
-
-    visit(0)
+        stack.extend(reversed(kids[j]))
     return order
 
 

@@ -54,6 +54,11 @@ ALL_CHANNELS = POSITION_CHANNELS + ROTATION_CHANNELS + (LENGTH_CHANNEL,)
 _CANONICAL = {c.lower(): c for c in ALL_CHANNELS}
 
 #: metres per unit for the length-unit names accepted by ``--scale`` and the readers/writers.
+# The largest magnitude a channel value may have (degrees, or length units): no joint turns through a
+# million degrees and no performer moves a million units (10 km in cm) from the origin. Larger values
+# (1e308 and the like) are corrupt data; the readers refuse them naming the file, line and channel.
+MAX_CHANNEL_VALUE = 1.0e6
+
 LENGTH_UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254, "inch": 0.0254}
 
 
