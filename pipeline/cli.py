@@ -7,14 +7,21 @@ Each sub-command lives in ``pipeline/commands/<module>.py`` and provides
 
 Modules are imported only when their command runs, so ``mocap convert`` does not pay for numba or
 bpy. Errors derived from :class:`pipeline.core.errors.MocapError` (and plain ``ValueError`` /
-``FileNotFoundError`` from input handling) become one line on stderr and exit status 2.
+``FileNotFoundError`` from input handling), a bad option value and an output path that cannot be
+written become one line on stderr, on a fresh line, and exit status 2; other operating-system errors
+(a full disk) one line and exit status 1; Ctrl-C one line and 130, SIGTERM one line and 143 (a
+tracking checkpoint is kept either way). FFmpeg's and OpenCV's own messages are silenced (they would
+add lines to the one error line); ``-vv`` lets them through.
 """
 
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
 import logging
+import os
+import signal
 import sys
 from collections.abc import Sequence
 
@@ -40,16 +47,52 @@ COMMANDS: dict[str, tuple[str, str]] = {
 
 log = logging.getLogger(__name__)
 
+# errno values of an output path the user can fix (exit status 2); other OSErrors exit with 1
+_USER_ERRNOS = {
+    errno.EEXIST, errno.ENOTDIR, errno.EISDIR, errno.EACCES, errno.EPERM, errno.ENOENT, errno.EROFS
+}  # fmt: skip
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An ArgumentParser whose error is one line (``mocap track: error: ...``), not the usage block."""
+
+    def error(self, message: str):  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+class Terminated(BaseException):
+    """SIGTERM, raised in the main thread like KeyboardInterrupt so that cleanup runs."""
+
+
+def _on_sigterm(signum, frame) -> None:
+    raise Terminated()
+
+
+def _quiet_video_libraries(verbose: int) -> None:
+    """Silence FFmpeg's and OpenCV's stderr messages (set before cv2 is first imported)."""
+    if verbose < 2:
+        os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")  # AV_LOG_QUIET
+        os.environ.setdefault("OPENCV_LOG_LEVEL", "OFF")
+        os.environ.setdefault("OPENCV_VIDEOIO_DEBUG", "0")
+    if "cv2" in sys.modules:  # imported already (tests, the add-on): set it at run time too
+        cv2 = sys.modules["cv2"]
+        try:
+            cv2.setLogLevel(0 if verbose < 2 else 3)
+        except AttributeError:
+            pass
+
 
 def _top_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="mocap",
         description="Markerless multi-view motion capture (model-based tracking).",
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="commands:\n" + "\n".join(f"  {n:<12} {h}" for n, (_, h) in COMMANDS.items()),
     )
     parser.add_argument("--version", action="version", version=f"mocap {__version__}")
-    parser.add_argument("-v", "--verbose", action="count", default=0, help="more logging (-vv: debug)")
+    parser.add_argument(
+        "-v", "--verbose", action="count", default=0, help="more logging (-v: info, -vv: debug and FFmpeg's)"
+    )
     parser.add_argument("-q", "--quiet", action="store_true", help="only warnings and errors, no progress")
     parser.add_argument(
         "--progress", choices=progress.MODES, default="auto",
@@ -60,7 +103,8 @@ def _top_parser() -> argparse.ArgumentParser:
 
 
 def _configure_logging(verbose: int, quiet: bool) -> None:
-    level = logging.WARNING if quiet else (logging.DEBUG if verbose > 1 else logging.INFO)
+    # warnings by default: INFO lines would come before a one-line error (-v shows them)
+    level = logging.WARNING if quiet or not verbose else (logging.DEBUG if verbose > 1 else logging.INFO)
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
     if verbose < 2:
         for noisy in ("numba", "matplotlib", "PIL"):
@@ -80,11 +124,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     name = glob.command
     module_name, help_text = COMMANDS[name]
     _configure_logging(glob.verbose, glob.quiet)
+    _quiet_video_libraries(glob.verbose)
     progress.set_mode("none" if glob.quiet else glob.progress)
+    previous = None
+    try:  # SIGTERM like Ctrl-C (only the main thread may set handlers)
+        previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    except ValueError:
+        pass
     try:
         return _run_command(name, help_text, module_name, argv[idx + 1 :])
     finally:
         progress.set_mode("auto")  # main() may be called again in this process (tests, the add-on)
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 def _run_command(name: str, help_text: str, module_name: str, argv: list[str]) -> int:
@@ -95,19 +147,28 @@ def _run_command(name: str, help_text: str, module_name: str, argv: list[str]) -
             print(f"mocap {name}: not available in this version", file=sys.stderr)
             return 2
         raise
-    parser = argparse.ArgumentParser(prog=f"mocap {name}", description=help_text)
+    parser = OneLineParser(prog=f"mocap {name}", description=help_text)
     module.add_arguments(parser)
     args = parser.parse_args(argv)
     try:
         return int(module.run(args) or 0)
     except (MocapError, ValueError, FileNotFoundError, NotADirectoryError, IsADirectoryError) as exc:
-        progress.end_line()
-        print(f"mocap {name}: error: {exc}", file=sys.stderr)
-        log.debug("details", exc_info=True)
-        return 2
+        return _fail(name, str(exc), 2)
     except BrokenPipeError:  # output piped into `head` and the like
         return 0
+    except OSError as exc:  # a full disk, a file where a folder should be, no permission...
+        where = f"{exc.filename}: " if exc.filename else ""
+        code = 2 if exc.errno in _USER_ERRNOS else 1
+        return _fail(name, f"{where}{exc.strerror or exc}", code)
     except KeyboardInterrupt:
-        progress.end_line()
-        print(f"mocap {name}: interrupted", file=sys.stderr)
-        return 130
+        return _fail(name, "interrupted", 130, kind="")
+    except Terminated:
+        return _fail(name, "terminated (SIGTERM)", 143, kind="")
+
+
+def _fail(name: str, message: str, code: int, kind: str = "error: ") -> int:
+    """One line on stderr, on a fresh line; the traceback only with -vv."""
+    progress.end_line()
+    print(f"mocap {name}: {kind}{' '.join(message.split())}", file=sys.stderr)
+    log.debug("details", exc_info=True)
+    return code

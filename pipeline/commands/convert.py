@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pipeline.core.atomic import check_output_path
 from pipeline.core.errors import InputError
 from pipeline.io.motion import Motion, parse_frame_range
 
@@ -56,9 +57,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def load_motion(
-    path: str | Path, *, asf: str | Path | None = None, scale: str | None = None, fps: float | None = None
+    path: str | Path,
+    *,
+    asf: str | Path | None = None,
+    scale: str | None = None,
+    fps: float | None = None,
+    frames: str | None = None,
 ) -> Motion:
-    """Read a motion file by its extension (see the module docstring)."""
+    """Read a motion file by its extension (see the module docstring); ``frames`` is ``--frames``
+    (a BVH keeps only those frames while it streams, so a large file needs little memory)."""
     from pipeline.io.asf_amc import DEFAULT_FRAME_TIME, read_amc, read_asf  # noqa: PLC0415
     from pipeline.io.bvh import read_bvh  # noqa: PLC0415
 
@@ -67,15 +74,15 @@ def load_motion(
     if ext == ".bvh":
         if asf is not None:
             raise InputError("--asf only applies to an .amc input", field="--asf")
-        return read_bvh(path, units=scale or "cm")
+        return read_bvh(path, units=scale or "cm", frames=frames)
     if fps is not None and not (np.isfinite(fps) and fps > 0):
         raise InputError(f"must be a positive number, got {fps}", field="--fps")
     frame_time = DEFAULT_FRAME_TIME if fps is None else 1.0 / fps
     if ext == ".amc":
-        return read_amc(path, asf, frame_time=frame_time, scale=scale)
+        return _keep_frames(read_amc(path, asf, frame_time=frame_time, scale=scale), frames)
     if ext == ".asf":
         skel = read_asf(path, scale=scale)
-        return Motion(skel, np.zeros((1, skel.num_channels)), frame_time)
+        return _keep_frames(Motion(skel, np.zeros((1, skel.num_channels)), frame_time), frames)
     if ext == ".csv":
         raise InputError(
             "joints.csv holds positions only; converting it to a motion needs inverse kinematics, "
@@ -85,6 +92,13 @@ def load_motion(
     raise InputError(
         f"unknown input type {ext or '(none)'!r}; expected one of {', '.join(MOTION_INPUTS)}", path=path
     )
+
+
+def _keep_frames(motion: Motion, frames: str | None) -> Motion:
+    if not frames:
+        return motion
+    start, stop = parse_frame_range(frames, motion.num_frames, "--frames")
+    return motion.frames(start, stop)
 
 
 def save_motion(
@@ -125,11 +139,9 @@ def run(args: argparse.Namespace) -> int:
         targets |= {out.with_suffix(".asf").resolve(), out.with_suffix(".amc").resolve()}
     if Path(args.input).resolve() in targets:
         raise InputError("output would overwrite the input", path=out)
+    check_output_path(out, "OUT")
     order = None if str(args.order).lower() == "keep" else args.order
-    motion = load_motion(args.input, asf=args.asf, scale=args.scale, fps=args.fps)
-    if args.frames:
-        start, stop = parse_frame_range(args.frames, motion.num_frames, "--frames")
-        motion = motion.frames(start, stop)
+    motion = load_motion(args.input, asf=args.asf, scale=args.scale, fps=args.fps, frames=args.frames)
     written = save_motion(motion, out, out_scale=args.out_scale, order=order)
     print(
         f"wrote {', '.join(str(p) for p in written)}: {motion.num_frames} frames, "

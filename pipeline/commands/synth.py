@@ -88,10 +88,16 @@ def resolve_body(spec: str | None, kind: str | None, work: Path):
 def run(args: argparse.Namespace) -> int:
     import tempfile
 
+    from pipeline.core.atomic import check_output_path
     from pipeline.synth.cameras import RingRig
     from pipeline.synth.session import SynthConfig, make_session
 
+    check_output_path(args.out, "--out")
+    if args.out.exists() and not args.overwrite:
+        raise InputError("already exists; choose another --out or remove it", path=args.out)
     motion = load_motion(args.motion, args.asf)
+    if motion.num_frames == 0:
+        raise InputError("the clip has no frames", path=args.motion)
     rig = RingRig(count=args.cameras, radius=args.radius, fov=args.fov, size=args.size)
     from pipeline.synth.cycles_render import CyclesSettings
 

@@ -9,9 +9,32 @@ from __future__ import annotations
 import contextlib
 import os
 import tempfile
-from collections.abc import Iterator
+import zipfile
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import IO, Any
+
+import numpy as np
+
+from pipeline.core.errors import InputError
+
+# The date written into .npz members: numpy's savez stamps the current time, so two runs with the same
+# results would differ byte for byte. (1980-01-01 is the earliest date a zip file can hold.)
+ZIP_DATE = (1980, 1, 1, 0, 0, 0)
+
+
+def check_output_path(path: str | os.PathLike, field: str | None = None) -> None:
+    """Refuse an output path that cannot be created: an existing folder above it is a plain file.
+
+    Called before any work, so that such a path costs nothing (rather than a ``FileExistsError`` after).
+    """
+    target = Path(path)
+    for parent in target.parents:
+        if parent.exists() or parent.is_symlink():
+            if not parent.is_dir():
+                what = f"cannot write here: {parent} is a file, not a folder"
+                raise InputError(what, path=target, field=field)
+            return
 
 
 @contextlib.contextmanager
@@ -45,3 +68,22 @@ def atomic_save(path: str | os.PathLike, writer: Any, mode: str = "wb") -> None:
     """Call ``writer(handle)`` on a temporary file and rename it to ``path`` (for np.savez, PIL...)."""
     with atomic_write(path, mode) as handle:
         writer(handle)
+
+
+def write_npz(handle: IO[bytes], arrays: Mapping[str, Any], *, compress: bool = False) -> None:
+    """``np.savez`` / ``np.savez_compressed`` with a fixed member date (:data:`ZIP_DATE`): the same
+    arrays always give the same bytes."""
+    method = zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED
+    with zipfile.ZipFile(handle, "w", compression=method) as zf:
+        for name, value in arrays.items():
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=ZIP_DATE)
+            info.compress_type = method
+            info.external_attr = 0o644 << 16
+            with zf.open(info, "w", force_zip64=True) as member:
+                np.lib.format.write_array(member, np.asanyarray(value), allow_pickle=False)
+
+
+def save_npz(path: str | os.PathLike, arrays: Mapping[str, Any], *, compress: bool = False) -> None:
+    """Write ``arrays`` to the .npz file ``path`` atomically and reproducibly (:func:`write_npz`)."""
+    with atomic_write(path, "wb") as handle:
+        write_npz(handle, arrays, compress=compress)

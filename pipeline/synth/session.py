@@ -12,12 +12,16 @@ Writes the DESIGN.md section 6 layout::
     SESSION/gt/subject/                  the performer as a SUBJECT folder (for tracking with a known body)
     SESSION/gt/masks/cam_0/000000.png    true silhouettes (0/255)
 
-The session is assembled in a hidden temporary folder beside SESSION and renamed into place only
-when complete, so an interrupted run never leaves a half-written session behind.
+The session is assembled in a hidden temporary folder beside SESSION (``.SESSION.<random>.tmp``,
+locked while it is written) and renamed into place only when complete, so an interrupted run never
+leaves a half-written session behind; one killed outright (SIGKILL) leaves its folder, which the next
+run into the same place removes (a folder whose lock nobody holds is stale).
 """
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import json
 import logging
 import os
@@ -33,6 +37,7 @@ from pipeline.body.kinematics import joint_positions
 from pipeline.body.limits import load_joint_limits
 from pipeline.body.loader import Body, capsule_subject, save_capsule_subject
 from pipeline.camera.calibration import write_calibration
+from pipeline.core.atomic import save_npz
 from pipeline.core.errors import InputError, MissingInputError
 from pipeline.core.progress import Progress, report
 from pipeline.core.validate import as_rng
@@ -92,6 +97,8 @@ def clip_frames(motion: Motion, config: SynthConfig) -> Motion:
     first: it is not part of the performance. It is recognised as a jump: frame 0 differs from frame 1
     by far more than any later frame differs from its successor.
     """
+    if motion.num_frames == 0:
+        raise InputError("the clip has no frames", field="motion")
     if _has_leading_tpose(motion):
         log.info("dropping the clip's leading T-pose frame")
         motion = motion.frames(1, None)
@@ -170,7 +177,10 @@ def make_session(
     calib = config.rig.calibration(fps=config.fps)
 
     out.parent.mkdir(parents=True, exist_ok=True)
+    remove_stale_folders(out)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
+    lock = open(tmp / _LOCK, "w")  # noqa: SIM115 (held until the folder is renamed or removed)
+    fcntl.flock(lock, fcntl.LOCK_EX)
     try:
         write_calibration(tmp / "calibration.toml", calib)
         room = make_room(rng)  # drawn for both renderers: a seed gives the same performer in either
@@ -212,12 +222,9 @@ def make_session(
         joints = joint_positions(poses, body.skeleton)
         frames = np.arange(len(poses))
         write_joints_csv(tmp / "gt" / "joints.csv", JointPositions(body.skeleton.joint_names, joints, frames))
-        np.savez_compressed(
-            tmp / "gt" / "poses.npz",
-            poses=poses,
-            frames=frames,
-            dof_names=np.asarray([d.name for d in body.skeleton.dofs]),
-        )
+        dof_names = np.asarray([d.name for d in body.skeleton.dofs])
+        gt_poses = {"poses": poses, "frames": frames, "dof_names": dof_names}
+        save_npz(tmp / "gt" / "poses.npz", gt_poses, compress=True)
         _save_subject_copy(body, tmp / "gt" / "subject", poses[0])
         doc = {
             "clip": clip_name,
@@ -248,11 +255,38 @@ def make_session(
         if out.exists():
             shutil.rmtree(out)
         os.replace(tmp, out)
+        (out / _LOCK).unlink()
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+    finally:
+        lock.close()
     log.info("session with %d frames x %d cameras -> %s", len(poses), len(cams), out)
     return out
+
+
+_LOCK = ".lock"
+
+
+def remove_stale_folders(out: Path) -> list[Path]:
+    """Remove the ``.OUT.<random>.tmp`` folders of killed runs beside ``out`` (those whose lock is
+    free); returns them. A run still writing holds its folder's lock, so it is left alone."""
+    removed = []
+    for folder in out.parent.glob(f".{out.name}.*.tmp"):
+        if not folder.is_dir() or folder.is_symlink():
+            continue
+        try:
+            with open(folder / _LOCK, "a") as fh:
+                fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                shutil.rmtree(folder, ignore_errors=True)
+        except BlockingIOError:
+            continue  # another run is writing it
+        except OSError:
+            with contextlib.suppress(OSError):
+                shutil.rmtree(folder)
+        removed.append(folder)
+        log.info("removed %s, left by an interrupted run", folder)
+    return removed
 
 
 def _features(body: Body) -> dict:
