@@ -7,6 +7,7 @@ over the target only when complete (``os.replace`` is atomic on POSIX and Window
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import os
 import tempfile
 import zipfile
@@ -87,3 +88,41 @@ def save_npz(path: str | os.PathLike, arrays: Mapping[str, Any], *, compress: bo
     """Write ``arrays`` to the .npz file ``path`` atomically and reproducibly (:func:`write_npz`)."""
     with atomic_write(path, "wb") as handle:
         write_npz(handle, arrays, compress=compress)
+
+
+LOCK_NAME = ".lock"
+
+
+@contextlib.contextmanager
+def locked_folder(path: str | os.PathLike) -> Iterator[Path]:
+    """Create the folder ``path`` if needed and hold ``path/.lock`` (``flock``) while the block runs.
+
+    A second process asking for the same folder is refused at once (InputError naming the folder),
+    so two runs never write one output set. The lock goes with the process, however it ends.
+    """
+    folder = Path(path)
+    folder.mkdir(parents=True, exist_ok=True)
+    with open(folder / LOCK_NAME, "a") as fh:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise InputError(
+                "another run is writing into this folder; wait for it or choose another --out", path=folder
+            ) from None
+        try:
+            yield folder
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def replace_all(stage: str | os.PathLike, target: str | os.PathLike) -> list[Path]:
+    """Move every file of the folder ``stage`` into ``target`` (each by an atomic rename) and remove
+    ``stage``: written complete first, the set appears in one short step. Returns the new paths."""
+    stage, target = Path(stage), Path(target)
+    moved = []
+    for src in sorted(stage.iterdir()):
+        dst = target / src.name
+        os.replace(src, dst)
+        moved.append(dst)
+    stage.rmdir()
+    return moved

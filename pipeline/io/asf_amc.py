@@ -594,7 +594,6 @@ def parse_amc_reference(
                     f"(|value| <= {MAX_CHANNEL_VALUE:g})",
                     path=spath,
                     line=ln,
-                    field=f"{name}.{channel}",
                 )
             row[start + c] = v
         seen.add(name)

@@ -305,7 +305,6 @@ def _line_error(
                 f"(|value| <= {MAX_CHANNEL_VALUE:g})",
                 path=path,
                 line=ln,
-                field=columns[c],
             )
     return None
 

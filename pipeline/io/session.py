@@ -185,6 +185,31 @@ def _read_image(path: Path) -> np.ndarray:
     return bgr
 
 
+def _check_image(path: Path, size: tuple[int, int]) -> None:
+    """Refuse an image that is not a readable image file of ``size`` (its header and data checked)."""
+    from PIL import Image, UnidentifiedImageError  # noqa: PLC0415 (only the checks need it)
+
+    if not path.is_file():
+        raise InputError("not an image file (a folder?)", path=path)
+    try:
+        with Image.open(path) as img:
+            got = img.size
+            if img.format == "PNG":
+                img.verify()  # reads every chunk and its checksum without decoding: truncation shows
+            else:
+                img.load()
+    except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as exc:
+        raise InputError(f"cannot read image ({' '.join(str(exc).split())[:80]})", path=path) from None
+    if got != size:
+        want = f"{size[0]}x{size[1]}"
+        raise InputError(f"image is {got[0]}x{got[1]}, the camera's other frames {want}", path=path)
+
+
+def _numbered_name(like: Path, number: int) -> Path:
+    """The file of frame ``number`` named as ``like`` is (same digits, same suffix)."""
+    return like.with_name(f"{number:0{len(like.stem)}d}{like.suffix}")
+
+
 def _probe_images(folder: Path) -> FrameSource:
     files = sorted(
         (f for f in folder.iterdir() if f.suffix.lower() in IMAGE_SUFFIXES), key=lambda f: natural_key(f.name)
@@ -195,7 +220,12 @@ def _probe_images(folder: Path) -> FrameSource:
     if all(s.isdigit() for s in stems):
         numbers = [int(s) for s in stems]
         if numbers != list(range(numbers[0], numbers[0] + len(numbers))):
-            log.warning("%s: frame numbers are not consecutive; frames are taken in sorted order", folder)
+            have = set(numbers)
+            gap = next(n for n in range(numbers[0], numbers[-1]) if n not in have)
+            raise InputError(
+                "frame missing: the frame numbers jump over it (the other cameras' frames would shift)",
+                path=_numbered_name(files[0], gap),
+            )
     first = _read_image(files[0])
     return FrameSource("images", folder, tuple(files), len(files), (int(first.shape[1]), int(first.shape[0])))
 
@@ -310,6 +340,15 @@ class Session:
 
         counts = [s.n_frames for s in sources]
         n_frames = min(counts)
+        if len(set(counts)) > 1 and all(s.kind == "images" for s in sources):
+            longest = sources[counts.index(max(counts))]
+            short = counts.index(n_frames)
+            missing = sources[short].path / longest.files[n_frames].name
+            raise InputError(
+                f"frame missing: camera {cameras[short].name} has {n_frames} frames, "
+                f"camera {cameras[counts.index(max(counts))].name} {max(counts)}",
+                path=missing,
+            )
         if len(set(counts)) > 1:
             detail = ", ".join(f"{c.name}: {n}" for c, n in zip(cameras, counts, strict=True))
             log.warning(
@@ -401,6 +440,35 @@ class Session:
     def frames(self, index: int) -> list[np.ndarray]:
         """Frame ``index`` of every camera, in camera order."""
         return [self.frame(c, index) for c in range(self.n_cameras)]
+
+    def check_frames(self, start: int = 0, stop: int | None = None, progress: Progress | None = None) -> None:
+        """Refuse, before any work, frames ``start`` to ``stop - 1`` that could not be read later.
+
+        Every image file is opened and its header read (a missing, empty, truncated, fake or
+        folder-named image, or one of another size, is refused naming the file); every video is
+        decoded (grabbed) up to frame ``stop - 1``, so a video broken half-way is refused now, naming
+        the first frame that does not decode. Also reads every clean plate.
+        """
+        stop = self.n_frames if stop is None else stop
+        total = len(self.sources)
+        for c, source in enumerate(self.sources):
+            if source.kind == "images":
+                for path in source.files[start:stop]:
+                    _check_image(path, source.size)
+            else:
+                cap = _open_video(source.path)
+                try:
+                    for f in range(stop):
+                        if not cap.grab():
+                            raise InputError(
+                                f"cannot decode frame {f} (the video holds {f} decodable frames, "
+                                f"{source.n_frames} declared)",
+                                path=source.path,
+                            )
+                finally:
+                    cap.release()
+            self.background(c)
+            report(progress, c + 1, total, f"checked camera {self.cameras[c].name}")
 
     def background(self, cam: int | str) -> np.ndarray | None:
         """The clean plate ``background/<cam>.png`` as ``(H, W, 3) uint8`` RGB, or None if absent."""

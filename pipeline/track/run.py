@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.body.loader import load_body
+from pipeline.core.atomic import check_output_path, locked_folder
 from pipeline.core.errors import InputError
 from pipeline.core.progress import Progress
 from pipeline.io.motion import parse_frame_range
@@ -40,8 +41,11 @@ def track_session(
 ) -> dict:
     """Track a session and write the outputs of DESIGN.md section 7 into ``out``.
 
-    Everything that can be refused is checked before any tracking: the session (calibration against
-    the images: camera count, sizes; frames present), the subject, the settings, the frame range.
+    Everything that can be refused is checked before any tracking, and ``out`` is created only after:
+    the output path, the session (calibration against the images: camera count, sizes, units; every
+    frame of the range readable, no gaps; videos decodable to the range's last frame; clean plates),
+    the ground truth, the subject (and that its first pose is seen by some camera), the settings, the
+    frame range. ``out`` is then locked (``out/.lock``): a second run into it is refused.
 
     Returns
     -------
@@ -49,13 +53,50 @@ def track_session(
     includes the MPJPE summary.
     """
     config = config or TrackConfig()
+    out = Path(out)
+    check_output_path(out, "--out")
+    if out.exists() and not out.is_dir():
+        raise InputError("is a file; --out must be a folder", path=out)
     session = open_session(session_path, calibration=calibration)
     if session.n_frames < 1:
         raise InputError("the session has no frames", path=session_path)
     body = load_body(subject)
     start, stop = parse_frame_range(frames, session.n_frames)
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    gt = None
+    if session.gt_path is not None:
+        from pipeline.io.joints_csv import read_joints_csv
+
+        gt = read_joints_csv(session.gt_path)
+    session.check_frames(start, stop)
+    check_in_view(body, session)
+    with locked_folder(out):
+        span = (start, stop)
+        return _track(session_path, session, body, subject, out, config, gt, span, resume, overlay, progress)
+
+
+def check_in_view(body, session: Session) -> None:
+    """Refuse a subject whose first pose no camera sees (wrong units or placement: every frame would
+    be tracked against empty images)."""
+    from pipeline.body.kinematics import joint_positions
+
+    points = joint_positions(body.initial_pose[None], body.skeleton)[0]  # (J, 3) metres
+    for cam in session.cameras:
+        uv, depth = cam.project_with_depth(points)
+        w, h = cam.size
+        inside = (depth > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
+        if inside.any():
+            return
+    raise InputError(
+        "the subject's first pose projects outside every camera's image: check the calibration "
+        "(translations in metres? the right cameras?) and the subject's initial pose",
+        path=session.root,
+        field="calibration",
+    )
+
+
+def _track(session_path, session, body, subject, out, config, gt, span, resume, overlay, progress) -> dict:
+    """The tracking itself, once every check passed and ``out`` is locked."""
+    start, stop = span
     checkpoint = out / "checkpoint.npz"
     if checkpoint.exists() and not resume:
         log.info("starting afresh: removing the old checkpoint %s", checkpoint)
@@ -71,12 +112,10 @@ def track_session(
     record = tracker.run(range(start, stop), checkpoint=checkpoint, resume=resume, progress=progress)
     extra: dict = {"session": str(session_path), "subject": str(subject)}
     error_mm = None
-    if session.gt_path is not None:
+    if gt is not None:
         from pipeline.body.kinematics import joint_positions
         from pipeline.evaluate.metrics import mpjpe
-        from pipeline.io.joints_csv import read_joints_csv
 
-        gt = read_joints_csv(session.gt_path)
         arr = record.arrays(body.skeleton.n_dofs)
         pred = joint_positions(arr["poses"], body.skeleton)
         res = mpjpe(pred, arr["frames"], body.skeleton.joint_names, gt.positions, gt.frames, gt.names)

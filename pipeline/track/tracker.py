@@ -21,9 +21,11 @@ Per frame ``t``:
    the best particle; hinges and translations are averaged directly. The weighted spread of the
    particles is kept per DOF as the frame's uncertainty.
 
-Every frame is followed by a checkpoint (``OUT/checkpoint.npz``, written atomically); ``resume``
-continues from it and gives the same result as an uninterrupted run, because each frame's random
-numbers come from its own generator ``default_rng([seed, frame])``.
+Every frame is followed by a checkpoint (``OUT/checkpoint.npz``, written atomically, results only:
+the same bytes whenever the results are the same; its wall-clock seconds go to ``OUT/timings.json``);
+``resume`` continues from it and gives the same result as an uninterrupted run, because each frame's
+random numbers come from its own generator ``default_rng([seed, frame])``. The checkpoint holds the
+settings' fingerprint (seed included), and a resume with other settings is refused.
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ import hashlib
 import json
 import logging
 import time
+import zipfile
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -41,7 +44,7 @@ import numpy as np
 from pipeline.body.kinematics import pose_mean
 from pipeline.body.limits import load_joint_limits
 from pipeline.body.loader import Body
-from pipeline.core.atomic import atomic_save
+from pipeline.core.atomic import atomic_write, save_npz
 from pipeline.core.errors import InputError
 from pipeline.core.progress import Progress, report
 from pipeline.observe.likelihood import LIKELIHOODS, Likelihood, WeightedSum, make_likelihood
@@ -387,15 +390,20 @@ class Tracker:
         if self.model_colours is not None:
             arrays["model_colours"] = self.model_colours
         arrays["fingerprint"] = np.asarray(self.config.fingerprint())
-        atomic_save(path, lambda fh: np.savez(fh, **arrays))
+        seconds = arrays.pop("seconds")
+        save_npz(path, arrays)
+        with atomic_write(timings_path(path)) as fh:
+            json.dump({"per_frame_seconds": seconds.tolist()}, fh)
 
     def _load_checkpoint(
         self, path: Path, frames: list[int]
     ) -> tuple[TrackRecord, TrackingState | None, np.ndarray | None]:
         try:
             z = dict(np.load(path, allow_pickle=False))
-        except (OSError, ValueError) as exc:
-            raise InputError(f"unreadable checkpoint ({exc}); remove it to start afresh", path=path) from None
+            z["seconds"] = _checkpoint_seconds(path, len(z["frames"]))
+        except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as exc:
+            why = " ".join(str(exc).split())[:80]
+            raise InputError(f"unreadable checkpoint ({why}); remove it to start afresh", path=path) from None
         if str(z.get("fingerprint")) != self.config.fingerprint():
             raise InputError(
                 "checkpoint was written with other settings; rerun with the same options or without --resume",
@@ -408,6 +416,21 @@ class Tracker:
         if "state_x" in z:
             state = TrackingState.from_arrays({k[6:]: v for k, v in z.items() if k.startswith("state_")})
         return record, state, z.get("model_colours")
+
+
+def timings_path(checkpoint: Path) -> Path:
+    """``timings.json`` beside a checkpoint: the seconds per frame, kept apart from the results."""
+    return checkpoint.with_name("timings.json")
+
+
+def _checkpoint_seconds(checkpoint: Path, n: int) -> np.ndarray:
+    """The seconds of the checkpoint's frames (NaN where the timings are lost; results do not need them)."""
+    try:
+        doc = json.loads(timings_path(checkpoint).read_text(encoding="utf-8"))
+        seconds = [float(s) for s in doc["per_frame_seconds"][:n]]
+    except (OSError, ValueError, KeyError, TypeError):
+        seconds = []
+    return np.asarray(seconds + [float("nan")] * (n - len(seconds)), dtype=np.float64)
 
 
 __all__ = [
