@@ -40,14 +40,15 @@ def _copy(session: Path, tmp_path: Path) -> Path:
 
 def _write_toml_translations(calib: Path, change) -> None:
     """Rewrite every camera's rotation and translation with ``change(R, t) -> (R, t)``."""
-    from pipeline.camera.calibration import Calibration, load_calibration, write_calibration
-    from pipeline.camera.model import Camera
+    import dataclasses
 
-    cal = load_calibration(calib)
+    from pipeline.camera.calibration import Calibration, read_calibration, write_calibration
+
+    cal = read_calibration(calib)
     cams = []
     for cam in cal.cameras:
         R, t = change(cam.R, cam.t)
-        cams.append(Camera(cam.name, cam.K, cam.dist, R, t, cam.size))
+        cams.append(dataclasses.replace(cam, R=R, t=t))
     write_calibration(calib, Calibration(tuple(cams), cal.metadata))
 
 
