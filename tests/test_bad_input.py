@@ -13,6 +13,7 @@ import pytest
 from shared_folder import shared_file
 
 from pipeline.cli import main
+from pipeline.demo import DEMO_CLIP
 from pipeline.io.bvh import read_bvh
 
 REPO = Path(__file__).resolve().parents[1]
@@ -179,3 +180,21 @@ def test_streaming_keeps_only_the_frames_asked_for(tmp_path):
     path.write_text("\n".join(text))
     with pytest.raises(ValueError, match="found 'x'"):
         read_bvh(path, frames="0:10")
+
+
+def test_stale_synth_folders_of_killed_runs_are_removed(tmp_path, capsys):
+    import fcntl
+
+    stale = tmp_path / ".S.k1ll3d.tmp"
+    (stale / "cam_0").mkdir(parents=True)
+    (stale / "cam_0" / "000000.png").write_bytes(b"half")
+    busy = tmp_path / ".S.busy.tmp"  # another synth still writing: its lock is held
+    busy.mkdir()
+    with open(busy / ".lock", "w") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        code, err, _ = run_cli(capsys, "synth", DEMO_CLIP, "--out", tmp_path / "S", "--frames", "1",
+                               "--cameras", "1", "--size", "64x48")  # fmt: skip
+    assert code == 0, err
+    assert not stale.exists()
+    assert busy.is_dir()
+    assert sorted(p.name for p in (tmp_path / "S").iterdir() if p.name.startswith(".")) == []

@@ -16,7 +16,6 @@ import numpy as np
 import pytest
 from test_bad_input import assert_refused, run_cli
 
-from pipeline.core.atomic import locked_folder
 from pipeline.demo import DEMO_CLIP
 from pipeline.io.bvh import read_bvh
 from pipeline.synth.cameras import RingRig
@@ -125,6 +124,8 @@ def test_outputs_below_a_file_and_a_truncated_checkpoint(session, tmp_path, caps
 
 
 def test_a_second_run_into_a_locked_out_is_refused(session, tmp_path, capsys):
+    from pipeline.core.atomic import locked_folder
+
     out = tmp_path / "OUT"
     with locked_folder(out):  # another run holds OUT
         subject = session / "gt" / "subject"
@@ -181,3 +182,56 @@ def test_sigterm_then_kill_9_then_resume_equals_the_uninterrupted_run(session, t
     for name in names:
         if name != "timings.json":  # wall-clock seconds live there alone
             assert (whole / name).read_bytes() == (out / name).read_bytes(), (name, first, second)
+
+
+def test_init_refuses_a_broken_frame_and_leaves_no_subject(session, tmp_path, capsys):
+    broken = _copy(session, tmp_path)
+    _truncate(broken / "cam_1" / "000001.png")
+    out = tmp_path / "SUBJECT"
+    init = [
+        "--body",
+        "capsule",
+        "--particles",
+        "8",
+        "--layers",
+        "2",
+        "--refine-evals",
+        "0",
+        "--resolution",
+        "80",
+    ]
+    assert_refused(capsys, "init", broken, "--out", out, "--frame", "1", *init, names="cam_1/000001.png")
+    assert not out.exists()
+
+
+def _to_videos(session: Path, tmp_path: Path) -> Path:
+    """The session with each camera's frames as an MJPEG video ``videos/<cam>.avi``."""
+    s = _copy(session, tmp_path)
+    (s / "videos").mkdir()
+    for cam in ("cam_0", "cam_1"):
+        files = sorted((s / cam).glob("*.png"))
+        first = cv2.imread(str(files[0]))
+        writer = cv2.VideoWriter(str(s / "videos" / f"{cam}.avi"), cv2.VideoWriter_fourcc(*"MJPG"), 30.0,
+                                 (first.shape[1], first.shape[0]))  # fmt: skip
+        for f in files:
+            writer.write(cv2.imread(str(f)))
+        writer.release()
+        shutil.rmtree(s / cam)
+    return s
+
+
+def test_a_video_broken_half_way_is_refused_before_tracking_in_one_line(session, tmp_path):
+    s = _to_videos(session, tmp_path)
+    video = s / "videos" / "cam_1.avi"
+    data = video.read_bytes()
+    video.write_bytes(data[: int(len(data) * 0.6)])  # frames after the cut are gone
+    out = tmp_path / "OUT"
+    cmd = [sys.executable, "-m", "pipeline", "track", str(s), "--subject", str(session / "gt" / "subject"),
+           "--out", str(out), *TRACK]  # fmt: skip
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env)
+    err = proc.stderr.splitlines()
+    assert proc.returncode == 2, err
+    assert len(err) == 1, err  # no FFmpeg / OpenCV noise, no INFO lines
+    assert str(video) in err[0] and "frame" in err[0], err[0]
+    assert not out.exists()

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import logging
 import os
+import shutil
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -40,6 +41,7 @@ from pipeline.body.limits import load_joint_limits
 from pipeline.body.loader import Body, capsule_subject, load_body, save_capsule_subject
 from pipeline.body.skeleton import load_skeleton
 from pipeline.camera.model import triangulate
+from pipeline.core.atomic import check_output_path
 from pipeline.core.errors import InputError
 from pipeline.core.progress import Progress, report
 from pipeline.observe.likelihood import make_likelihood
@@ -551,33 +553,41 @@ def run_init(
         shape = CapsuleShape()
     else:
         raise InputError(f"body must be pca, capsule or needle, not {body!r}", field="--body")
-    observer = Observer(session, ObservationConfig(long_side=config.long_side))
     out = Path(out)
+    check_output_path(out, "--out")
+    session.check_frames(frame, frame + 1)  # the fitted frame of every camera, and the plates
+    observer = Observer(session, ObservationConfig(long_side=config.long_side))
     snaps = out / "init"
+    made = out if not out.exists() else (snaps if not snaps.exists() else None)
     snaps.mkdir(parents=True, exist_ok=True)
-    result = initialise(observer, frame, shape, config, snapshots=snaps, progress=progress)
-    if body == "needle":
-        fit_needle_subject(
-            observer, frame, result.pose, skeleton=result.body.skeleton, out=out, progress=progress
-        )
-        result.body = load_body(out)
-    else:
-        shape.save(result.body, result.features, result.pose, out)
-    verts = result.body.mesh.vertices
-    summary = {
-        "frame": frame,
-        "body": body,
-        "features": dict(zip(shape.names, map(float, result.features), strict=True)),
-        "standing_height_m": float(verts[:, 2].max() - verts[:, 2].min()),
-        "stages": result.stages,
-    }
-    gt = Path(session_path) / "gt" / "subject.json"
-    if gt.is_file():
-        truth = json.loads(gt.read_text(encoding="utf-8"))
-        if "measured_height_m" in truth:
-            summary["true_height_m"] = truth["measured_height_m"]
-    from pipeline.core.atomic import atomic_write
+    try:
+        result = initialise(observer, frame, shape, config, snapshots=snaps, progress=progress)
+        if body == "needle":
+            fit_needle_subject(
+                observer, frame, result.pose, skeleton=result.body.skeleton, out=out, progress=progress
+            )
+            result.body = load_body(out)
+        else:
+            shape.save(result.body, result.features, result.pose, out)
+        verts = result.body.mesh.vertices
+        summary = {
+            "frame": frame,
+            "body": body,
+            "features": dict(zip(shape.names, map(float, result.features), strict=True)),
+            "standing_height_m": float(verts[:, 2].max() - verts[:, 2].min()),
+            "stages": result.stages,
+        }
+        gt = Path(session_path) / "gt" / "subject.json"
+        if gt.is_file():
+            truth = json.loads(gt.read_text(encoding="utf-8"))
+            if "measured_height_m" in truth:
+                summary["true_height_m"] = truth["measured_height_m"]
+        from pipeline.core.atomic import atomic_write
 
-    with atomic_write(out / "init" / "summary.json") as fh:
-        json.dump(summary, fh, indent=1)
+        with atomic_write(out / "init" / "summary.json") as fh:
+            json.dump(summary, fh, indent=1)
+    except BaseException:  # a failed fit leaves no partial SUBJECT (or SUBJECT/init/) behind
+        if made is not None:
+            shutil.rmtree(made, ignore_errors=True)
+        raise
     return summary
