@@ -162,14 +162,14 @@ def test_half_resolution_frames_with_allow_rescale(tmp_path):
     assert s.cameras[0].allclose(calib[0].scaled(0.5))
 
 
-def test_frame_counts_differ_uses_the_minimum(tmp_path, caplog):
+def test_frame_counts_differ_is_refused_naming_the_missing_frame(tmp_path):
+    # issue #19: uneven image folders would shift one camera's frames against the others
     write_png_session(tmp_path, n_frames=6)
     (tmp_path / "cam_2" / "000005.png").unlink()
     (tmp_path / "cam_2" / "000004.png").unlink()
-    with caplog.at_level(logging.WARNING):
-        s = Session.open(tmp_path)
-    assert s.n_frames == 4
-    assert "different frame counts" in caplog.text and "cam_2: 4" in caplog.text
+    with pytest.raises(InputError, match="camera cam_2 has 4 frames") as info:
+        Session.open(tmp_path)
+    assert info.value.path == str(tmp_path / "cam_2" / "000004.png")
 
 
 def test_corrupt_video_and_image_name_the_file(tmp_path):
