@@ -34,6 +34,8 @@ def write_outputs(
     """Write the motion files, joints, poses, the report and the timings; return the report with the
     timings added to its ``totals`` and ``per_frame`` (the file report.json holds no seconds)."""
     out.mkdir(parents=True, exist_ok=True)
+    for stale in out.glob(".outputs.*.tmp"):  # a killed run's (the caller holds OUT's lock)
+        shutil.rmtree(stale, ignore_errors=True)
     stage = Path(tempfile.mkdtemp(prefix=".outputs.", suffix=".tmp", dir=out))
     try:
         report, timings = _write_set(stage, record, body, config, fps, extra)
