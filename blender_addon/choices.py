@@ -26,7 +26,7 @@ FALLBACK_OPTIMISERS: tuple[tuple[str, str, str], ...] = (
 )
 # the likelihood names, in the registry's order (the first is the default)
 FALLBACK_LIKELIHOODS: tuple[str, ...] = (
-    "silhouette", "xor", "colour", "ciede2000", "mi", "gradual", "compressive",
+    "silhouette", "xor", "colour", "ciede2000", "mi", "gradual", "compressive", "keypoints",
 )  # fmt: skip
 LIKELIHOOD_LABELS = {
     "silhouette": ("Silhouette", "relaxed silhouette overlap (fast marching distance maps)"),
@@ -36,6 +36,7 @@ LIKELIHOOD_LABELS = {
     "mi": ("Mutual Information", "mutual information of model and image colours"),
     "gradual": ("Gradual Sampling", "silhouette energy on pixel samples growing over the layers"),
     "compressive": ("Compressive", "compressive (random projection) evaluation of wavelet features"),
+    "keypoints": ("2D Keypoints", "robust reprojection error against the landmarks of mocap segment"),
 }
 
 

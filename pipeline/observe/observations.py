@@ -350,10 +350,23 @@ class Observer:
                 self._thresholds[i].append(c.threshold)
         return out
 
-    def silhouette_report(self) -> dict:
+    def silhouette_report(self, frames: Sequence[int] | None = None, sample: int = 10) -> dict:
         """Per camera: where its silhouettes came from, and for background subtraction the share of
-        the changed pixels the shadow rule removed (over the frames observed so far) and the mean
-        threshold; also logged."""
+        the changed pixels the shadow rule removed and the mean threshold; also logged.
+
+        Over the frames observed so far, or, given ``frames``, over up to ``sample`` of them (evenly
+        spaced) observed afresh: then the figures do not depend on which frames this process saw (a
+        resumed run reports what an uninterrupted one does).
+        """
+        if frames is not None:
+            frames = list(frames)
+            self._shadow_px[:] = 0.0
+            self._changed_px[:] = 0.0
+            self._thresholds = [[] for _ in self.cameras]
+            if frames and any(s != "masks" for s in self.sources):
+                n = min(sample, len(frames))
+                for j in np.unique(np.linspace(0, len(frames) - 1, n).round().astype(int)):
+                    self.observe(int(frames[j]), colour=False)
         cams = {}
         for i, cam in enumerate(self.session.cameras):
             row: dict = {"source": self.sources[i]}

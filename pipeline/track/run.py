@@ -124,7 +124,10 @@ def _track(session_path, session, body, subject, out, config, gt, span, resume, 
                               for f, p in zip(arr["frames"], arr["poses"], strict=True)])
         extra["keypoints"] = {
             "median_px": float(np.nanmedian(err)) if np.isfinite(err).any() else None,
-            "reinitialised_frames": [int(f) for f in tracker.reinitialised],
+            # from the record, so that a resumed run reports the frames re-initialised before it too
+            "reinitialised_frames": [
+                int(f) for f, again in zip(record.frames, record.reinitialised, strict=True) if again
+            ],
         }
     error_mm = None
     if gt is not None:
@@ -138,7 +141,7 @@ def _track(session_path, session, body, subject, out, config, gt, span, resume, 
         error_mm = res.per_frame_mm
     if overlay:
         extra["silhouette_iou"] = write_overlays(out, tracker, record, error_mm)
-    extra["silhouettes"] = observer.silhouette_report()
+    extra["silhouettes"] = observer.silhouette_report(frames=range(start, stop))
     return write_outputs(out, record, body, config, float(session.fps or 30.0), extra)
 
 

@@ -269,6 +269,7 @@ class TrackRecord:
     energy: list[float] = field(default_factory=list)
     evals: list[int] = field(default_factory=list)
     seconds: list[float] = field(default_factory=list)
+    reinitialised: list[bool] = field(default_factory=list)  # searched again from the landmark seed
 
     def arrays(self, dim: int) -> dict[str, np.ndarray]:
         def stack(x: list[np.ndarray]) -> np.ndarray:
@@ -282,6 +283,7 @@ class TrackRecord:
             "energy": np.asarray(self.energy, dtype=np.float64),
             "evals": np.asarray(self.evals, dtype=np.int64),
             "seconds": np.asarray(self.seconds, dtype=np.float64),
+            "reinitialised": np.asarray(self.reinitialised, dtype=bool),
         }
 
     @classmethod
@@ -294,6 +296,7 @@ class TrackRecord:
             energy=[float(e) for e in z["energy"]],
             evals=[int(e) for e in z["evals"]],
             seconds=[float(s) for s in z["seconds"]],
+            reinitialised=[bool(r) for r in z["reinitialised"]] if "reinitialised" in z else [],
         )
 
 
@@ -495,6 +498,7 @@ class Tracker:
             record.energy.append(e_final)
             record.evals.append(int(res.n_evals))
             record.seconds.append(time.perf_counter() - t0)
+            record.reinitialised.append(bool(self.reinitialised and self.reinitialised[-1] == f))
             if checkpoint is not None:
                 self._save_checkpoint(checkpoint, record, seq.state)
             report(progress, i + 1, len(frames), f"frame {f} E={record.energy[-1]:.3g}")
