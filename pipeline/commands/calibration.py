@@ -86,10 +86,10 @@ def _align(args: argparse.Namespace) -> int:
     from pipeline.camera.importers import find_calibration_file
     from pipeline.core.progress import ProgressBar
     from pipeline.io.motion import parse_frame_range
-    from pipeline.io.session import Session
+    from pipeline.track.run import open_session
     from pipeline.track.world_align import feet_and_heads
 
-    with Session.open(args.session) as session:
+    with open_session(args.session) as session:  # as tracking opens it (codec padding tolerated)
         start, stop = parse_frame_range(args.frames, session.n_frames)
         frames = np.unique(np.linspace(start, stop - 1, min(60, stop - start)).round().astype(int)).tolist()
         feet, heads = feet_and_heads(session, frames, progress=ProgressBar("align", unit="frames"))
