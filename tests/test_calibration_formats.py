@@ -242,6 +242,14 @@ def test_floor_frame_recovers_a_known_tilt():
     assert np.abs(np.median(back[:, 2])) < 0.02
     with pytest.raises(InputError, match="only 2 frames"):
         floor_frame(feet[:2], heads[:2])
+    from pipeline.camera.align import check_evidence
+
+    check_evidence(frame, 40)  # clean: 40 of 40 frames, head-to-foot steady to ~3 cm
+    with pytest.raises(InputError, match="12 of 40 frames usable"):
+        check_evidence(floor_frame(feet[:12], heads[:12]), 40)
+    wandering = heads + [0.0, 0.0, 0.0] + rng.normal(0, 0.15, (40, 3))  # shadows, another person
+    with pytest.raises(InputError, match="not clean enough"):
+        check_evidence(floor_frame(feet, wandering), 40)
 
 
 def test_calibration_align_puts_a_tilted_world_back_on_its_floor(walk_session, tmp_path):

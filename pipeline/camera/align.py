@@ -44,6 +44,8 @@ class FloorFrame:
     method : ``"floor plane"`` (fitted to spread-out feet), ``"head over feet, square to the walk"``
         or ``"head over feet"``.
     n_points : number of foot points used.
+    length_std_m : standard deviation of the head-to-foot distance over those frames, m (a few cm
+        for clean silhouettes; more when shadows or other people reach the extremes).
     """
 
     A: np.ndarray
@@ -52,6 +54,7 @@ class FloorFrame:
     floor_offset_m: float
     method: str
     n_points: int
+    length_std_m: float = 0.0
 
 
 def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
@@ -106,7 +109,27 @@ def floor_frame(feet: np.ndarray, heads: np.ndarray) -> FloorFrame:
     heights = feet @ up
     floor = float(np.percentile(heights, FLOOR_PERCENTILE))
     tilt = float(np.degrees(np.arccos(np.clip(up[2], -1.0, 1.0))))
-    return FloorFrame(A, np.array([0.0, 0.0, -floor]), tilt, floor, method, int(len(feet)))
+    length_std = float(np.linalg.norm(heads - feet, axis=1).std())
+    return FloorFrame(A, np.array([0.0, 0.0, -floor]), tilt, floor, method, int(len(feet)), length_std)
+
+
+# Evidence too weak to level a world: measured on a clean raster walk 12 of 12 frames usable and the
+# head-to-foot distance steady to 1.2 cm; on the Pose2Sim capture's background-subtraction silhouettes
+# (shadows, a treadmill, a second person) 17 of 60 frames and 12 cm, which read a level lab 10 deg tilted.
+MIN_USABLE_SHARE = 0.5
+MAX_LENGTH_STD_M = 0.05
+
+
+def check_evidence(frame: FloorFrame, n_frames: int) -> None:
+    """Refuse a floor frame found on too few frames, or on head-to-foot distances that wander."""
+    if frame.n_points < MIN_USABLE_SHARE * n_frames or frame.length_std_m > MAX_LENGTH_STD_M:
+        raise InputError(
+            f"the silhouettes are not clean enough to level the world: {frame.n_points} of {n_frames} "
+            f"frames usable, head-to-foot distance varies by {100 * frame.length_std_m:.0f} cm (it would "
+            f"tilt the world by {frame.tilt_deg:.1f} deg); give person masks (mocap segment) or a clean "
+            "plate, or --force",
+            field="frames",
+        )
 
 
 def transform_calibration(calib: Calibration, A: np.ndarray, b: np.ndarray) -> Calibration:

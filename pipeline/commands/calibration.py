@@ -47,6 +47,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     align.add_argument("session", type=Path, help="SESSION folder (calibration + frames or videos)")
     align.add_argument("--frames", default=":", help="A:B frames to look at (default all; at most 60 used)")
     align.add_argument("--out", type=Path, help="write here instead of SESSION/calibration.toml")
+    align.add_argument(
+        "--force", action="store_true", help="write even when the silhouettes give weak evidence"
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -81,7 +84,7 @@ def _convert(args: argparse.Namespace) -> int:
 
 
 def _align(args: argparse.Namespace) -> int:
-    from pipeline.camera.align import floor_frame, transform_calibration
+    from pipeline.camera.align import check_evidence, floor_frame, transform_calibration
     from pipeline.camera.calibration import write_calibration
     from pipeline.camera.importers import find_calibration_file
     from pipeline.core.progress import ProgressBar
@@ -95,6 +98,8 @@ def _align(args: argparse.Namespace) -> int:
         feet, heads = feet_and_heads(session, frames, progress=ProgressBar("align", unit="frames"))
         calib = session.file_calibration
     frame = floor_frame(feet, heads)
+    if not args.force:
+        check_evidence(frame, len(frames))
     aligned = transform_calibration(calib, frame.A, frame.b)
     target = args.out
     if target is None:
