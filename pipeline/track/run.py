@@ -71,9 +71,15 @@ def track_session(
         gt = read_joints_csv(session.gt_path)
     session.check_frames(start, stop)
     check_in_view(body, session)
+    observer = Observer(
+        session, ObservationConfig(long_side=config.long_side, silhouettes=config.silhouettes)
+    )
+    observer.check_frames(range(start, stop))  # the masks, where they are used
+    keypoints = load_session_keypoints(session.root, session.cameras, session.n_frames)
     with locked_folder(out):
         span = (start, stop)
-        return _track(session_path, session, body, subject, out, config, gt, span, resume, overlay, progress)
+        return _track(session_path, session, observer, keypoints, body, subject, out, config, gt, span,
+                      resume, overlay, progress)  # fmt: skip
 
 
 def check_in_view(body, session: Session) -> None:
@@ -96,24 +102,20 @@ def check_in_view(body, session: Session) -> None:
     )
 
 
-def _track(session_path, session, body, subject, out, config, gt, span, resume, overlay, progress) -> dict:
+def _track(session_path, session, observer, keypoints, body, subject, out, config, gt, span, resume, overlay,
+           progress) -> dict:  # fmt: skip
     """The tracking itself, once every check passed and ``out`` is locked."""
     start, stop = span
     checkpoint = out / "checkpoint.npz"
     if checkpoint.exists() and not resume:
         log.info("starting afresh: removing the old checkpoint %s", checkpoint)
         checkpoint.unlink()
-    observer = Observer(
-        session, ObservationConfig(long_side=config.long_side, silhouettes=config.silhouettes)
-    )
-    observer.check_frames(range(start, stop))
     model_colours = None
     if config.needs_colour and body.kind == "makehuman" and (Path(subject) / "texture.png").is_file():
         from pipeline.texture.model_colours import model_colours_lab  # the blended texture (#8)
 
         model_colours = model_colours_lab(subject)
         log.info("model colours from %s", Path(subject) / "texture.png")
-    keypoints = load_session_keypoints(session.root, session.cameras, session.n_frames)
     tracker = Tracker(observer, body, config, fps=session.fps, model_colours=model_colours,
                       keypoints=keypoints, offsets=load_offsets(subject, body.skeleton))
     record = tracker.run(range(start, stop), checkpoint=checkpoint, resume=resume, progress=progress)
