@@ -480,6 +480,7 @@ class Tracker:
             # the best energy of the final layer's settings (layers relax differently, 6.1)
             lik.set_layer(self.config.layers - 1)
             e_final = float(lik(est[None])[0])
+            again_from_seed = False
             if (self.keypoints is not None and self.config.reinit
                     and self._lost(est, f, e_final, record.energy, lik.obs)):
                 after = seq.state
@@ -490,6 +491,7 @@ class Tracker:
                 else:
                     est, e_final, res = again
                     self.reinitialised.append(f)
+                    again_from_seed = True
                     log.info("frame %d: track lost; re-initialised from the landmarks (E=%.3g)", f, e_final)
             record.frames.append(f)
             record.poses.append(est)
@@ -498,7 +500,7 @@ class Tracker:
             record.energy.append(e_final)
             record.evals.append(int(res.n_evals))
             record.seconds.append(time.perf_counter() - t0)
-            record.reinitialised.append(bool(self.reinitialised and self.reinitialised[-1] == f))
+            record.reinitialised.append(again_from_seed)
             if checkpoint is not None:
                 self._save_checkpoint(checkpoint, record, seq.state)
             report(progress, i + 1, len(frames), f"frame {f} E={record.energy[-1]:.3g}")
