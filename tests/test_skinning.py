@@ -211,3 +211,36 @@ def test_body_mesh_validation_and_weights():
     with pytest.raises(InputError, match="lacks"):
         m.remap_joints(("Hips",))
     assert not m.vertices.flags.writeable
+
+
+def test_closed_surface_detection():
+    """The capsule body is closed (back-face culling is then exact); removing a face opens it, and a
+    flipped face breaks the orientation."""
+    mesh = capsule_body(load_skeleton())
+    assert mesh.is_closed
+    kw = {k: getattr(mesh, k) for k in ("vertices", "skin_indices", "skin_weights", "vertex_parts",
+                                        "part_names", "joint_names")}  # fmt: skip
+    assert not BodyMesh(faces=mesh.faces[1:], **kw).is_closed
+    flipped = mesh.faces.copy()
+    flipped[0] = flipped[0, ::-1]
+    assert not BodyMesh(faces=flipped, **kw).is_closed
+
+
+def test_culling_a_closed_body_keeps_its_silhouettes():
+    """Front faces only: the same XOR and distance sums for the posed capsule body, in every view."""
+    from pipeline.observe.synthetic import capsule_scene
+    from pipeline.render.fused import fused_silhouette_scores
+
+    scene, pose = capsule_scene((120, 90), n_views=3)
+    rng = np.random.default_rng(3)
+    poses = pose[None] + rng.normal(0.0, 0.3, (12, pose.size))
+    screen = scene.screen(poses)
+    obs = np.zeros((3, 90, 120), np.uint8)
+    obs[:, 20:70, 40:80] = 1
+    dist = rng.uniform(0, 5, (3, 90, 120))
+    a = fused_silhouette_scores(screen, scene.faces, obs_masks=obs, dist_maps=dist)
+    b = fused_silhouette_scores(screen, scene.faces, obs_masks=obs, dist_maps=dist, cull_backfaces=True)
+    assert a["model_area"].min() > 0
+    for key in ("model_area", "xor", "overlap"):
+        np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+    np.testing.assert_allclose(a["dist_sum"], b["dist_sum"], rtol=1e-12)

@@ -104,6 +104,26 @@ class BodyMesh:
         return self.faces.shape[0]
 
     @property
+    def is_closed(self) -> bool:
+        """Whether the surface is closed and consistently oriented once seam-split vertices are welded
+        (every edge in exactly two faces, once in each direction).
+
+        Then a camera outside the body sees front faces first along every ray, so drawing front faces
+        only (``Scene(cull_backfaces=True)``) gives the same silhouettes and the same visible surface
+        at about half the rasterisation cost (the MakeHuman proxy, the capsule body)."""
+        if self.n_faces == 0:
+            return False
+        # weld: vertices at the same rest position (UV seams duplicate them) become one
+        _, weld = np.unique(np.round(self.vertices, 9), axis=0, return_inverse=True)
+        f = weld.reshape(-1)[self.faces]
+        directed = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+        if np.any(directed[:, 0] == directed[:, 1]):
+            return False  # a degenerate face after welding
+        _, d_count = np.unique(directed, axis=0, return_counts=True)
+        _, u_count = np.unique(np.sort(directed, axis=1), axis=0, return_counts=True)
+        return bool(np.all(d_count == 1) and np.all(u_count == 2))
+
+    @property
     def face_parts(self) -> np.ndarray:
         """(F,) int32 body part of each face (that of its first vertex)."""
         return self.vertex_parts[self.faces[:, 0]]

@@ -342,7 +342,7 @@ def initialise(
 
     def pose_stage(start: np.ndarray, active: list[int], sigma: np.ndarray) -> tuple[np.ndarray, float]:
         """CMA-Annealing over the ``active`` DOFs of ``start``, the other DOFs held."""
-        scene = Scene(body.pose_vertices, cams, body.mesh.faces)
+        scene = Scene(body.pose_vertices, cams, body.mesh.faces, cull_backfaces=body.mesh.is_closed)
         lik = with_keypoints(make_likelihood("silhouette", obs, scene, layers=config.layers), scene,
                              config.layers)  # fmt: skip
         act = np.array(active)
@@ -373,7 +373,7 @@ def initialise(
         couplings out of reach (the pelvis placed while the legs were straight, a swinging leg whose
         thigh cannot move back while its calf is straight); one search over all DOFs with a wide
         step (0.35 rad) and a large population finds them (demo walk, frame 0: 96 -> 22 mm)."""
-        scene = Scene(body.pose_vertices, cams, body.mesh.faces)
+        scene = Scene(body.pose_vertices, cams, body.mesh.faces, cull_backfaces=body.mesh.is_closed)
         lik = with_keypoints(make_likelihood(config.fit_energy, obs, scene), scene)
         lik.set_layer(config.layers - 1)
         sigma = np.array([0.03 if d.name.startswith("root_t") else config.refine_sigma for d in sk.dofs])
@@ -390,7 +390,7 @@ def initialise(
         nonlocal body, features, pose
         # the XOR by default (module docstring): the relaxed coverage term favours large bodies; the
         # XOR favoured smaller ones (-9 cm on the capsule test) only while the limbs were imperfect
-        scene = Scene(body.pose_vertices, cams, body.mesh.faces)
+        scene = Scene(body.pose_vertices, cams, body.mesh.faces, cull_backfaces=body.mesh.is_closed)
         lik = make_likelihood(config.fit_energy, obs, scene, layers=config.shape_layers)
         k = len(features)
         act = np.array(pose_active, dtype=int)

@@ -352,6 +352,8 @@ class Tracker:
         self.P0 = np.diag(sig**2)
         self.model_colours = model_colours
         self.faces = np.ascontiguousarray(body.mesh.faces)
+        # a closed surface: front faces only, the same images at about half the raster cost
+        self.cull = body.mesh.is_closed
 
     def _optimiser(self) -> Optimiser:
         """The configured method from the registry, its other parameters at their defaults: a
@@ -365,7 +367,8 @@ class Tracker:
         obs = self.observer.observe(frame, colour=self.config.needs_colour)
         if self.config.needs_colour and self.model_colours is None:
             self.model_colours = self._blend_colours(obs)
-        scene = Scene(self.body.pose_vertices, self.observer.cameras, self.faces, colours=self.model_colours)
+        scene = Scene(self.body.pose_vertices, self.observer.cameras, self.faces, colours=self.model_colours,
+                      cull_backfaces=self.cull)
         terms = []
         for name in self.config.likelihoods:
             extra = self._keypoint_arguments(frame) if LIKELIHOODS[name].keypoints else {}
@@ -382,7 +385,7 @@ class Tracker:
         """(N, Vw, L) full-resolution pixel distances of the model's landmark points (NaN: unused);
         ``obs``: the frame's observations if at hand."""
         obs = obs if obs is not None else self.observer.observe(frame, colour=False)
-        scene = Scene(self.body.pose_vertices, self.observer.cameras, self.faces)
+        scene = Scene(self.body.pose_vertices, self.observer.cameras, self.faces, cull_backfaces=self.cull)
         return KeypointReprojection(obs, scene, **self._keypoint_arguments(frame)).pixel_errors(poses)
 
     def _lost(self, pose: np.ndarray, frame: int, energy: float, history: list[float], obs) -> bool:
@@ -413,7 +416,8 @@ class Tracker:
         e = float(lik(new[None])[0])
         extra = 0.0, 0.0
         if not self.config.needs_keypoints:
-            scene = Scene(self.body.pose_vertices, self.observer.cameras, self.faces)
+            scene = Scene(self.body.pose_vertices, self.observer.cameras, self.faces,
+                          cull_backfaces=self.cull)
             kp = KeypointReprojection(lik.obs, scene, **self._keypoint_arguments(frame))
             kp.set_layer(self.config.layers - 1)
             w = LIKELIHOODS["keypoints"].weight
