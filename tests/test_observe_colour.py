@@ -124,3 +124,11 @@ def test_compiled_ciede2000_matches_sharma_table(sharma):
     syn = obs[None] + rng.normal(0, 6, (5, 300, 3))
     np.testing.assert_allclose(C.ciede2000_mean_fast(syn, obs), C.delta_e_ciede2000(syn, obs[None]).mean(1),
                                rtol=1e-12)
+    # pixels that show the background are scored once, with the same result
+    bg = np.column_stack([rng.uniform(0, 100, 300), rng.uniform(-80, 80, (300, 2))])
+    missed = rng.random((5, 300)) < 0.4
+    syn[missed] = np.broadcast_to(bg, syn.shape)[missed]
+    want = C.delta_e_ciede2000(syn, obs[None]).mean(1)
+    np.testing.assert_allclose(C.ciede2000_mean_fast(syn, obs, bg), want, rtol=1e-12)
+    with pytest.raises(InputError, match="background"):
+        C.ciede2000_mean_fast(syn, obs, bg[:10])

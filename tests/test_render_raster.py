@@ -327,3 +327,29 @@ def test_capsule_body_renders_match_the_reference():
     assert len(np.unique(got)) > 10  # most of the 19 parts are visible
     sil = render_silhouette(screen, mesh.faces, (80, 60))
     np.testing.assert_array_equal(sil, (got >= 0).astype(np.uint8))
+
+
+@pytest.mark.parametrize("cull", [False, True])
+def test_visible_faces_at_sample_pixels_match_the_whole_z_buffer(cull):
+    """The sparse z-buffer gives the full render's visible face at every sampled pixel, for random
+    overlapping triangles (depth ties and all) and for shuffled, uneven per-view sample sets."""
+    from pipeline.render.raster import visible_faces_at
+
+    rng = np.random.default_rng(4)
+    screens, faces = [], None
+    for _ in range(2 * 3):
+        s, faces = random_triangles(rng, 30, SIZE)
+        screens.append(s)
+    screen = np.stack(screens).reshape(2, 3, -1, 3)  # 2 poses x 3 views
+    full, _ = render_visibility(screen, faces, SIZE, cull_backfaces=cull)
+    n_pix = SIZE[0] * SIZE[1]
+    pixels = [rng.permutation(n_pix)[:k] for k in (n_pix, 97, 1)]
+    got = visible_faces_at(screen, faces, SIZE, pixels, cull_backfaces=cull)
+    for v, idx in enumerate(pixels):
+        assert got[v].shape == (2, len(idx))
+        np.testing.assert_array_equal(got[v], full[:, v].reshape(2, -1)[:, idx], err_msg=f"view {v}")
+    assert (got[0] >= 0).sum() > 300
+    with pytest.raises(InputError, match="pixels"):
+        visible_faces_at(screen, faces, SIZE, [np.array([n_pix])] * 3)
+    with pytest.raises(InputError, match="pixels"):
+        visible_faces_at(screen, faces, SIZE, pixels[:2])

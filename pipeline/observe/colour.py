@@ -284,7 +284,9 @@ def _hue(b: float, ap: float) -> float:  # pragma: no cover - numba
 def _ciede2000_scalar(l1, a1, b1, l2, a2, b2):  # pragma: no cover - numba
     c1 = np.hypot(a1, b1)
     c2 = np.hypot(a2, b2)
-    cbar7 = (0.5 * (c1 + c2)) ** 7
+    cbar = 0.5 * (c1 + c2)
+    cbar2 = cbar * cbar
+    cbar7 = cbar2 * cbar2 * cbar2 * cbar
     g = 0.5 * (1.0 - np.sqrt(cbar7 / (cbar7 + 6103515625.0)))  # 25^7
     a1p = (1.0 + g) * a1
     a2p = (1.0 + g) * a2
@@ -312,10 +314,23 @@ def _ciede2000_scalar(l1, a1, b1, l2, a2, b2):  # pragma: no cover - numba
         hbarp = (hsum + 360.0) / 2.0 if hsum < 360.0 else (hsum - 360.0) / 2.0
     else:
         hbarp = hsum / 2.0
-    t = (1.0 - 0.17 * np.cos(np.radians(hbarp - 30.0)) + 0.24 * np.cos(np.radians(2.0 * hbarp))
-         + 0.32 * np.cos(np.radians(3.0 * hbarp + 6.0)) - 0.20 * np.cos(np.radians(4.0 * hbarp - 63.0)))
+    # T of Sharma et al. (2005) eq. 15 from one cos / sin pair of H' by the multiple-angle identities
+    # (cos 2h, cos 3h, cos 4h; the constant phase shifts by the sum formula): 1 cos + 1 sin instead of
+    # 4 cos per pixel, equal to the direct form to rounding (tested on Sharma's pairs)
+    hr = np.radians(hbarp)
+    c = np.cos(hr)
+    sn = np.sin(hr)
+    c2 = 2.0 * c * c - 1.0
+    s2 = 2.0 * sn * c
+    c3 = c * (4.0 * c * c - 3.0)
+    s3 = sn * (3.0 - 4.0 * sn * sn)
+    c4 = 2.0 * c2 * c2 - 1.0
+    s4 = 2.0 * s2 * c2
+    t = (1.0 - 0.17 * (c * _COS30 + sn * _SIN30) + 0.24 * c2 + 0.32 * (c3 * _COS6 - s3 * _SIN6)
+         - 0.20 * (c4 * _COS63 + s4 * _SIN63))
     dtheta = 30.0 * np.exp(-(((hbarp - 275.0) / 25.0) ** 2))
-    cbarp7 = cbarp**7
+    cb2 = cbarp * cbarp
+    cbarp7 = cb2 * cb2 * cb2 * cbarp
     rc = 2.0 * np.sqrt(cbarp7 / (cbarp7 + 6103515625.0))
     lb50 = (lbar - 50.0) ** 2
     sl = 1.0 + 0.015 * lb50 / np.sqrt(20.0 + lb50)
@@ -328,26 +343,57 @@ def _ciede2000_scalar(l1, a1, b1, l2, a2, b2):  # pragma: no cover - numba
     return np.sqrt(fl * fl + fc * fc + fh * fh + rt * fc * fh)
 
 
+_COS30, _SIN30 = float(np.cos(np.radians(30.0))), float(np.sin(np.radians(30.0)))
+_COS6, _SIN6 = float(np.cos(np.radians(6.0))), float(np.sin(np.radians(6.0)))
+_COS63, _SIN63 = float(np.cos(np.radians(63.0))), float(np.sin(np.radians(63.0)))
+
+
 @nb.njit(cache=True, parallel=True)
-def _ciede2000_mean_kernel(syn, obs, out):  # pragma: no cover - numba
+def _ciede2000_mean_kernel(syn, obs, bg, bg_de, out):  # pragma: no cover - numba
+    # where a synthesised pixel is the background itself (the model misses it), its difference is the
+    # same for every particle: ``bg_de[j]``, computed once per call
     n, s = syn.shape[0], syn.shape[1]
     for i in nb.prange(n):
         acc = 0.0
         for j in range(s):
-            acc += _ciede2000_scalar(syn[i, j, 0], syn[i, j, 1], syn[i, j, 2],
-                                     obs[j, 0], obs[j, 1], obs[j, 2])
+            l1 = syn[i, j, 0]
+            a1 = syn[i, j, 1]
+            b1 = syn[i, j, 2]
+            if l1 == bg[j, 0] and a1 == bg[j, 1] and b1 == bg[j, 2]:
+                acc += bg_de[j]
+            else:
+                acc += _ciede2000_scalar(l1, a1, b1, obs[j, 0], obs[j, 1], obs[j, 2])
         out[i] = acc / max(s, 1)
 
 
-def ciede2000_mean_fast(synthesised: np.ndarray, observed: np.ndarray) -> np.ndarray:
+@nb.njit(cache=True)
+def _ciede2000_pairs(x, y, out):  # pragma: no cover - numba
+    for j in range(x.shape[0]):
+        out[j] = _ciede2000_scalar(x[j, 0], x[j, 1], x[j, 2], y[j, 0], y[j, 1], y[j, 2])
+
+
+def ciede2000_mean_fast(
+    synthesised: np.ndarray, observed: np.ndarray, background: np.ndarray | None = None
+) -> np.ndarray:
     """Mean CIEDE2000 of ``N`` pixel sets against one: ``(N, S, 3)``, ``(S, 3)`` -> ``(N,)`` (compiled).
 
-    Tested equal to ``delta_e_ciede2000(synthesised, observed[None]).mean(1)``.
+    ``background`` (S, 3): the colours a pixel shows where the model misses it (the synthesised
+    image's background); such pixels are scored once, not once per particle. Tested equal to
+    ``delta_e_ciede2000(synthesised, observed[None]).mean(1)``.
     """
     syn = np.ascontiguousarray(synthesised, dtype=np.float64)
     obs = np.ascontiguousarray(observed, dtype=np.float64)
     if syn.ndim != 3 or syn.shape[2] != 3 or obs.shape != syn.shape[1:]:
         raise InputError(f"expected (N, S, 3) and (S, 3), got {syn.shape} and {obs.shape}", field="observed")
+    if background is None:
+        bg = np.full(obs.shape, np.nan)  # NaN equals nothing: every pixel is scored
+        bg_de = np.zeros(obs.shape[0])
+    else:
+        bg = np.ascontiguousarray(background, dtype=np.float64)
+        if bg.shape != obs.shape:
+            raise InputError(f"expected {obs.shape}, got {bg.shape}", field="background")
+        bg_de = np.empty(obs.shape[0])
+        _ciede2000_pairs(bg, obs, bg_de)
     out = np.empty(syn.shape[0])
-    _ciede2000_mean_kernel(syn, obs, out)
+    _ciede2000_mean_kernel(syn, obs, bg, bg_de, out)
     return out

@@ -235,7 +235,8 @@ class ColourDeltaE(_Synthesising):
     def energy_from_screen(self, screen: np.ndarray) -> np.ndarray:
         syn = self.synthesised(screen)
         if self.metric == "ciede2000":
-            e = [ciede2000_mean_fast(s, self._obs_flat[v][self.pixels[v]]) for v, s in enumerate(syn)]
+            e = [ciede2000_mean_fast(s, self._obs_flat[v][self.pixels[v]], self._bg_flat[v][self.pixels[v]])
+                 for v, s in enumerate(syn)]
         else:
             e = [delta_e(s, self._obs_flat[v][self.pixels[v]][None], self.metric).mean(1)
                  for v, s in enumerate(syn)]

@@ -83,6 +83,7 @@ __all__ = [
     "render_silhouette",
     "render_textured",
     "render_visibility",
+    "visible_faces_at",
 ]
 
 
@@ -557,6 +558,123 @@ def render_visibility(
     depth_img = np.empty((sv.shape[0] if depth else 0, h, w), np.float32)
     _run(sv, f, w, h, cull_backfaces, near, out_face=face_img, out_depth=depth_img)
     return face_img.reshape(lead + (h, w)), (depth_img.reshape(lead + (h, w)) if depth else None)
+
+
+@njit(parallel=True, cache=True)
+def _faces_at_samples_kernel(sv, faces, view, w, h, cull, near, row_ptr, sample_x, out,
+                             nc):  # pragma: no cover - compiled
+    # The z-buffer of :func:`zbuffer_pass`, kept only at each view's sample pixels: a triangle's row
+    # span visits the samples of that row (``row_ptr[v, y]:row_ptr[v, y + 1]``, x ascending) instead
+    # of every pixel, with the same integer edge values, the same 1/z and the same tie rule.
+    B = sv.shape[0]
+    V = sv.shape[1]
+    F = faces.shape[0]
+    S = sample_x.shape[1]
+    for c in prange(nc):
+        X = np.empty(V, np.int64)
+        Y = np.empty(V, np.int64)
+        IZ = np.empty(V, np.float64)
+        ok = np.empty(V, np.bool_)
+        zbuf = np.empty(S, np.float64)
+        for b in range(c, B, nc):
+            v = view[b]
+            fb = out[b]
+            for k in range(S):
+                fb[k] = -1
+            snap_vertices(sv[b], near, X, Y, IZ, ok)
+            for t in range(F):
+                i0 = faces[t, 0]
+                i1 = faces[t, 1]
+                i2 = faces[t, 2]
+                if not (ok[i0] and ok[i1] and ok[i2]):
+                    continue
+                (valid, xmin, xmax, ymin, ymax, a0, b0, c0, k0, a1, b1, c1, k1, a2, b2, c2, k2,
+                 area) = edge_setup(X, Y, i0, i1, i2, cull, w, h)
+                if not valid:
+                    continue
+                iz0 = IZ[i0]
+                iz1 = IZ[i1]
+                iz2 = IZ[i2]
+                ra = 1.0 / float(area)
+                s0 = a0 * SUBPIXEL
+                s1 = a1 * SUBPIXEL
+                s2 = a2 * SUBPIXEL
+                for y in range(ymin, ymax + 1):
+                    lo = row_ptr[v, y]
+                    hi = row_ptr[v, y + 1]
+                    if lo == hi:
+                        continue
+                    xl, xr, w0, w1, w2 = row_span(y, xmin, xmax, a0, b0, c0, k0, a1, b1, c1, k1,
+                                                  a2, b2, c2, k2)
+                    if xl > xr:
+                        continue
+                    for k in range(lo, hi):
+                        x = sample_x[v, k]
+                        if x < xl:
+                            continue
+                        if x > xr:
+                            break
+                        d = x - xl
+                        iz = (float(w0 + s0 * d) * iz0 + float(w1 + s1 * d) * iz1
+                              + float(w2 + s2 * d) * iz2) * ra
+                        if fb[k] < 0 or iz > zbuf[k]:
+                            zbuf[k] = iz
+                            fb[k] = t
+
+
+def visible_faces_at(
+    screen: object, faces: object, size: Sequence[int], pixels: Sequence[object], *,
+    cull_backfaces: bool = False, near: float = DEFAULT_NEAR,
+) -> list[np.ndarray]:
+    """The visible face at a few pixels of each view, without rendering whole images.
+
+    The same z-buffer as :func:`render_visibility` (``render_visibility(...)[0][..., pixels]``, tested
+    equal), but a triangle's row spans visit only the sample pixels of the row, so the cost falls
+    with the sample count (gradual sampling and the colour measures read ~2-3 % of the pixels).
+
+    Parameters
+    ----------
+    screen : (N, Vw, V, 3) screen vertices of N poses in Vw views.
+    faces : (F, 3) int faces.
+    size : (width, height).
+    pixels : per view, (S_v,) int flat pixel indices ``y * width + x`` (any order, no duplicates).
+
+    Returns
+    -------
+    per view, (N, S_v) int32 visible face index at each pixel, -1 where the background shows.
+    """
+    sv = as_array(screen, "screen", dtype=np.float64)
+    if sv.ndim != 4 or sv.shape[3] != 3:
+        raise InputError(f"expected (N, Vw, V, 3), got {sv.shape}", field="screen")
+    n, vw, nv, _ = sv.shape
+    if len(pixels) != vw:
+        raise InputError(f"expected {vw} pixel sets (one per view), got {len(pixels)}", field="pixels")
+    f = prepare_faces(faces, nv)
+    w, h = _size(size)
+    idx = [np.asarray(p, dtype=np.int64).ravel() for p in pixels]
+    for v, p in enumerate(idx):
+        if p.size and (p.min() < 0 or p.max() >= w * h):
+            raise InputError(f"view {v}: pixel indices outside [0, {w * h})", field="pixels")
+    smax = max(1, max(len(p) for p in idx))
+    order = [np.argsort(p, kind="stable") for p in idx]
+    sample_x = np.zeros((vw, smax), np.int64)
+    row_ptr = np.zeros((vw, h + 1), np.int64)
+    for v, (p, o) in enumerate(zip(idx, order, strict=True)):
+        sp = p[o]
+        sample_x[v, : len(sp)] = sp % w
+        row_ptr[v] = np.searchsorted(sp // w, np.arange(h + 1), side="left")
+    flat = np.ascontiguousarray(sv.reshape(n * vw, nv, 3))
+    view = np.tile(np.arange(vw, dtype=np.int32), n)
+    out = np.empty((n * vw, smax), np.int32)
+    _faces_at_samples_kernel(flat, f, view, w, h, bool(cull_backfaces), _check_near(near), row_ptr, sample_x,
+                             out, n_chunks(len(flat)))  # fmt: skip
+    res = out.reshape(n, vw, smax)
+    result = []
+    for v, o in enumerate(order):
+        got = np.empty((n, len(o)), np.int32)
+        got[:, o] = res[:, v, : len(o)]
+        result.append(got)
+    return result
 
 
 def render_depth(

@@ -30,7 +30,7 @@ import numpy as np
 from pipeline.camera.model import common_size, project_points, project_reference, rodrigues_to_matrix
 from pipeline.core.errors import InputError
 from pipeline.core.validate import as_array, check_trailing_shape
-from pipeline.render.raster import render_colour, render_silhouette, render_visibility
+from pipeline.render.raster import render_colour, render_silhouette, visible_faces_at
 
 __all__ = ["SENTINEL_L", "Projector", "Scene", "camera_arrays", "face_labels_from_vertex_labels",
            "flatten_views", "project_vertices"]
@@ -214,14 +214,13 @@ class Scene:
         cols = np.ascontiguousarray(self.colours, dtype=np.float64)
         out = [np.empty((n, len(pixels[v]), cols.shape[1])) for v in range(vw)]
         for a in range(0, n, chunk):
-            sub = screen[a : a + chunk]
-            face_img, _ = render_visibility(sub, self.faces, self.size, cull_backfaces=self.cull_backfaces,
-                                            depth=False)
+            sub = np.ascontiguousarray(screen[a : a + chunk])
+            # the z-buffer at the sample pixels only (not whole images): the cost follows the samples
+            seen = visible_faces_at(sub, self.faces, self.size, pixels, cull_backfaces=self.cull_backfaces)
             for v in range(vw):
-                fi = np.ascontiguousarray(face_img[:, v].reshape(len(sub), -1))
                 bg = np.ascontiguousarray(backgrounds[v], dtype=np.float64)
                 idx = np.ascontiguousarray(pixels[v], dtype=np.int64)
-                _colours_at_pixels(fi, np.ascontiguousarray(sub[:, v]), self.faces, cols, idx, w, bg,
+                _colours_at_pixels(seen[v], np.ascontiguousarray(sub[:, v]), self.faces, cols, idx, w, bg,
                                    out[v][a : a + chunk])
         return out
 
@@ -235,14 +234,15 @@ class Scene:
 
 
 @nb.njit(cache=True, parallel=True)
-def _colours_at_pixels(face_img, screen, faces, colours, pix, width, bg, out):  # pragma: no cover - numba
-    """Perspective-correct vertex-colour interpolation at pixel centres ``pix`` of visible faces."""
-    n = face_img.shape[0]
+def _colours_at_pixels(face_at, screen, faces, colours, pix, width, bg, out):  # pragma: no cover - numba
+    """Perspective-correct vertex-colour interpolation at pixel centres ``pix`` of their visible faces
+    ``face_at (n, S)`` (-1: the background ``bg``)."""
+    n = face_at.shape[0]
     c = colours.shape[1]
     for i in nb.prange(n):
         for s in range(pix.shape[0]):
             p = pix[s]
-            f = face_img[i, p]
+            f = face_at[i, s]
             if f < 0:
                 for k in range(c):
                     out[i, s, k] = bg[s, k]
