@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from shared_folder import SHARED_DATA, needs_shared
 
 from pipeline.body.kinematics import joint_positions
 from pipeline.body.limits import load_joint_limits
@@ -72,3 +73,25 @@ def test_ring_cameras_see_the_volume_and_round_trip(tmp_path):
     assert read_calibration(tmp_path / "calibration.toml").allclose(calib, atol=1e-9)
     with pytest.raises(InputError, match="cameras"):
         RingRig(count=0)
+
+
+@needs_shared("cmu/131_01_3dsmax_naming.bvh")
+def test_3ds_max_naming_maps_the_upper_arm_by_the_skeleton():
+    # 131_01 names the clavicle LeftCollar and the upper arm LeftShoulder (MotionBuilder's clavicle name)
+    clip = read_bvh(SHARED_DATA / "cmu" / "131_01_3dsmax_naming.bvh")
+    names = list(clip.skeleton.names)
+    with pytest.raises(InputError, match="LeftArm, RightArm"):
+        map_joints(names)  # by name alone the upper arms cannot be found
+    idx = map_joints(names, [j.parent for j in clip.skeleton.joints])
+    assert names[idx["LeftArm"]] == "LeftShoulder" and names[idx["RightArm"]] == "RightShoulder"
+    assert names[idx["LeftUpLeg"]] == "LeftHip" and names[idx["Spine1"]] == "Chest2"
+    # and the retargeted limbs point where the clip's do (frames with the arm raised, 30 fps 55-62)
+    part = resample(clip, 30.0).frames(55, 62)
+    skel = load_skeleton()
+    ours = joint_positions(retarget(part, skel, load_joint_limits(skel)), skel)
+    src = motion_positions(part)
+    for a, b, _ in BONES[5:]:
+        d_src = _unit(src[:, idx[b]] - src[:, idx[a]])
+        d_our = _unit(ours[:, skel.index(b)] - ours[:, skel.index(a)])
+        angle = np.degrees(np.arccos(np.clip((d_src * d_our).sum(-1), -1, 1)))
+        assert angle.max() < 15.0, (a, b, angle.max())

@@ -40,7 +40,7 @@ log = logging.getLogger(__name__)
 # 3ds Max biped-style, Mixamo after its "mixamorig:" prefix is stripped, DAZ).
 ALIASES: Mapping[str, tuple[str, ...]] = {
     "Hips": ("Hips", "root", "hip", "Pelvis"),
-    "Spine1": ("Spine1", "thorax", "Chest", "chest", "Spine2"),
+    "Spine1": ("Spine1", "thorax", "Chest2", "Chest", "chest", "Spine2"),
     "Neck": ("Neck", "lowerneck", "neck"),
     "Head": ("Head", "head"),
     "LeftArm": ("LeftArm", "lhumerus", "LeftShoulder_", "lShldr", "LeftUpperArm"),
@@ -76,12 +76,22 @@ BONES: tuple[tuple[str, str, float], ...] = (
 SMOOTHNESS = 0.05  # weight of the pull towards the previous frame's angles (per radian)
 
 
+# our upper limb joint -> the joint its bone ends at (whose parent it is in every exporter's skeleton)
+_UPPER_OF = {"LeftArm": "LeftForeArm", "RightArm": "RightForeArm", "LeftUpLeg": "LeftLeg",
+             "RightUpLeg": "RightLeg"}
+
+
 def _strip(name: str) -> str:
     return name.split(":")[-1].split("|")[-1]
 
 
-def map_joints(source_names: list[str]) -> dict[str, int]:
+def map_joints(source_names: list[str], parents: list[int] | None = None) -> dict[str, int]:
     """Our joint name -> index of the source joint at the same place, for every joint we can map.
+
+    By name first (:data:`ALIASES`). With ``parents`` (the source's parent index per joint), an
+    upper arm or thigh no name matched is the parent of the elbow / knee that was matched: the 3ds Max
+    naming of CMU 131_01 calls the upper arm ``LeftShoulder`` (the clavicle is ``LeftCollar``),
+    which in the MotionBuilder naming is the clavicle, so the name cannot decide.
 
     Raises
     ------
@@ -98,6 +108,10 @@ def map_joints(source_names: list[str]) -> dict[str, int]:
             if cand.lower() in lower:
                 found[ours] = lower.index(cand.lower())
                 break
+    if parents is not None:
+        for upper, lower_limb in _UPPER_OF.items():
+            if upper not in found and lower_limb in found and parents[found[lower_limb]] >= 0:
+                found[upper] = int(parents[found[lower_limb]])
     needed = {a for a, _, _ in BONES} | {b for _, b, _ in BONES}
     missing = sorted(needed - set(found))
     if missing:
@@ -143,7 +157,7 @@ def retarget(
     (F, D) float64 pose vectors.
     """
     src = motion_positions(motion)  # (F, Js, 3) metres, world
-    idx = map_joints(list(motion.skeleton.names))
+    idx = map_joints(list(motion.skeleton.names), [j.parent for j in motion.skeleton.joints])
     ours = {n: skeleton.index(n) for n in idx}
     pairs_src = np.array([[idx[a], idx[b]] for a, b, _ in BONES])
     pairs_our = np.array([[ours[a], ours[b]] for a, b, _ in BONES])
