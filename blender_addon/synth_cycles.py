@@ -8,7 +8,8 @@ Run with bpy as a module (what :mod:`pipeline.synth.cycles_render` does)::
 boundary), all in the DESIGN.md world frame (metres, Z up) and OpenCV camera convention:
 
 - ``cam_names`` (C,), ``K`` (C, 3, 3), ``R`` (C, 3, 3), ``t`` (C, 3), ``size`` (2,) width, height;
-- ``floor_rgb`` (2, 3) the two floor tile colours, ``wall_rgb`` (4, 3) wall tints, ``room`` (2,) half
+- ``floor_rgb`` (2, 3) the two floor colours, ``floor_pattern`` ``checker`` (default), ``plain``
+  or ``planks`` (pipeline.synth.appearance.FLOORS), ``wall_rgb`` (4, 3) wall tints, ``room`` (2,) half
   side and height, metres;
 - ``faces`` (Fb, 3) body triangles, ``vertex_rgb`` (V, 3) garment albedo (display sRGB in [0, 1], as
   the raster renderer uses it), ``vertices`` (F, V, 3) the posed body per frame (float32);
@@ -21,10 +22,10 @@ Writes ``OUT/background/<cam>.png`` (clean plates, the room without the performe
 centre, so it is comparable with a z-buffer mask), and ``OUT/timing.json`` (seconds per beauty
 image). Progress goes to stdout as ``MOCAP_PROGRESS done total`` lines.
 
-The scene: a closed room (checkered floor with a noise-modulated tile texture, brick-textured walls,
-a ceiling) lit by three area lights (key, fill, rim); the body is one smooth-shaded mesh with its
-per-vertex albedo as a colour attribute feeding a Principled BSDF with a high roughness and some
-sheen (cloth). Cameras reproduce the OpenCV intrinsics exactly through
+The scene: a closed room (a checkered, plain or boarded floor with a noise-modulated texture,
+brick-textured walls, a ceiling) lit by three area lights (key, fill, rim); the body is one
+smooth-shaded mesh with its per-vertex albedo as a colour attribute feeding a Principled BSDF with a
+high roughness and some sheen (cloth). Cameras reproduce the OpenCV intrinsics exactly through
 :func:`blender_addon.adapters.blender_camera_params` (horizontal sensor fit, principal point as lens
 shift). The view transform is "Standard", so the PNGs are display sRGB like the raster renderer's.
 
@@ -73,6 +74,7 @@ from mathutils import Matrix
 from blender_addon.adapters import blender_camera_params, camera_world_matrix
 
 TILE = 0.5  # floor tile side, metres (as the raster room)
+PLANK = (1.2, 0.2)  # floor board length (along x) and width, metres (pipeline.synth.appearance.PLANK)
 LIGHTS = (  # name, location (x, y, z fraction of the room height), size m, power W, colour
     ("Key", (2.2, -3.0, 0.93), 3.0, 420.0, (1.0, 0.96, 0.9)),
     ("Fill", (-3.2, -1.0, 0.93), 3.0, 220.0, (0.9, 0.95, 1.0)),
@@ -113,13 +115,48 @@ def _object_coords(tree: bpy.types.NodeTree) -> bpy.types.NodeSocket:
     return tree.nodes.new("ShaderNodeTexCoord").outputs["Object"]
 
 
-def floor_material(rgb: np.ndarray) -> bpy.types.Material:
-    """Checkered tiles of ``TILE`` metres, each colour modulated by a soft noise (scuffs, grain)."""
+def _planks(tree: bpy.types.NodeTree, rgb: np.ndarray, coords: bpy.types.NodeSocket) -> bpy.types.NodeSocket:
+    """Staggered boards (``PLANK``) of colours between the two, dark seams, and a grain along them."""
+    brick = tree.nodes.new("ShaderNodeTexBrick")
+    brick.offset, brick.offset_frequency = 0.37, 1
+    a, b = srgb_to_linear(rgb[0]), srgb_to_linear(rgb[1])
+    brick.inputs["Color1"].default_value = (*a, 1.0)
+    brick.inputs["Color2"].default_value = (*b, 1.0)
+    brick.inputs["Mortar"].default_value = (*(0.45 * b), 1.0)
+    brick.inputs["Scale"].default_value = 1.0  # object units: the sizes below are metres
+    brick.inputs["Brick Width"].default_value = PLANK[0]
+    brick.inputs["Row Height"].default_value = PLANK[1]
+    brick.inputs["Mortar Size"].default_value = 0.004
+    brick.inputs["Bias"].default_value = 0.0
+    grain = tree.nodes.new("ShaderNodeTexWave")
+    grain.wave_type, grain.bands_direction = "BANDS", "Y"  # bands across y: lines along the boards
+    grain.inputs["Scale"].default_value = 6.0
+    grain.inputs["Distortion"].default_value = 4.0
+    grain.inputs["Detail"].default_value = 3.0
+    mix = tree.nodes.new("ShaderNodeMix")
+    mix.data_type, mix.blend_type = "RGBA", "MULTIPLY"
+    mix.inputs["Factor"].default_value = 0.2
+    tree.links.new(coords, brick.inputs["Vector"])
+    tree.links.new(coords, grain.inputs["Vector"])
+    tree.links.new(brick.outputs["Color"], mix.inputs["A"])
+    tree.links.new(grain.outputs["Color"], mix.inputs["B"])
+    return mix.outputs["Result"]
+
+
+def floor_material(rgb: np.ndarray, pattern: str = "checker") -> bpy.types.Material:
+    """The floor: checkered tiles of ``TILE`` metres (``plain``: both colours the same, so one colour;
+    ``planks``: boards), each colour modulated by a soft noise (scuffs, grain)."""
     mat, tree, bsdf = _material("MocapFloor")
-    checker = tree.nodes.new("ShaderNodeTexChecker")
-    checker.inputs["Scale"].default_value = 1.0 / TILE  # cells of 1 / Scale object units (metres)
-    checker.inputs["Color1"].default_value = (*srgb_to_linear(rgb[0]), 1.0)
-    checker.inputs["Color2"].default_value = (*srgb_to_linear(rgb[1]), 1.0)
+    coords = _object_coords(tree)
+    if pattern == "planks":
+        base = _planks(tree, rgb, coords)
+    else:
+        checker = tree.nodes.new("ShaderNodeTexChecker")
+        checker.inputs["Scale"].default_value = 1.0 / TILE  # cells of 1 / Scale object units (metres)
+        checker.inputs["Color1"].default_value = (*srgb_to_linear(rgb[0]), 1.0)
+        checker.inputs["Color2"].default_value = (*srgb_to_linear(rgb[1]), 1.0)
+        tree.links.new(coords, checker.inputs["Vector"])
+        base = checker.outputs["Color"]
     noise = tree.nodes.new("ShaderNodeTexNoise")
     noise.inputs["Scale"].default_value = 3.0
     noise.inputs["Detail"].default_value = 6.0
@@ -127,10 +164,8 @@ def floor_material(rgb: np.ndarray) -> bpy.types.Material:
     mix.data_type = "RGBA"
     mix.blend_type = "MULTIPLY"
     mix.inputs["Factor"].default_value = 0.35
-    coords = _object_coords(tree)
-    tree.links.new(coords, checker.inputs["Vector"])
     tree.links.new(coords, noise.inputs["Vector"])
-    tree.links.new(checker.outputs["Color"], mix.inputs["A"])
+    tree.links.new(base, mix.inputs["A"])
     tree.links.new(noise.outputs["Color"], mix.inputs["B"])
     tree.links.new(mix.outputs["Result"], bsdf.inputs["Base Color"])
     bsdf.inputs["Roughness"].default_value = 0.45
@@ -188,10 +223,12 @@ def _quad(name: str, corners: Sequence[Sequence[float]], mat: bpy.types.Material
     return ob
 
 
-def build_room(half: float, height: float, floor_rgb: np.ndarray, wall_rgb: np.ndarray) -> list:
+def build_room(half: float, height: float, floor_rgb: np.ndarray, wall_rgb: np.ndarray,
+               floor_pattern: str = "checker") -> list:
     """Floor, four walls and a ceiling of a square room of side ``2 half`` centred on the origin."""
     h, z = half, height
-    obs = [_quad("Floor", [(-h, -h, 0), (h, -h, 0), (h, h, 0), (-h, h, 0)], floor_material(floor_rgb))]
+    floor = floor_material(floor_rgb, floor_pattern)
+    obs = [_quad("Floor", [(-h, -h, 0), (h, -h, 0), (h, h, 0), (-h, h, 0)], floor)]
     walls = [
         [(-h, h, 0), (h, h, 0), (h, h, z), (-h, h, z)],
         [(h, -h, 0), (h, h, 0), (h, h, z), (h, -h, z)],
@@ -469,7 +506,8 @@ def render_job(job: dict, out: Path) -> dict:
     plates = bool(int(job["plates"]))
     differential = bool(int(job.get("differential", 1))) and plates and bool(job["denoise"])
     half, height = (float(v) for v in job["room"])
-    room = build_room(half, height, job["floor_rgb"], job["wall_rgb"])
+    pattern = str(job["floor_pattern"]) if "floor_pattern" in job else "checker"
+    room = build_room(half, height, job["floor_rgb"], job["wall_rgb"], pattern)
     lights = build_lights(height)
     names = [str(n) for n in job["cam_names"]]
     cams = build_cameras(names, job["K"], job["R"], job["t"], size)

@@ -46,6 +46,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="random (colours from the seed) or a low-contrast set on a floor of nearly its colour: "
         "grey, beige, dark (pipeline.synth.appearance.GARMENT_SETS; default random)",
     )  # fmt: skip
+    parser.add_argument("--floor", default="checker",
+                        help="floor pattern: checker (0.5 m tiles), plain or planks (default checker)")
     parser.add_argument("--shadows", action="store_true",
                         help="raster renderer: cast the key light's shadow on the floor (Cycles always does)")
     parser.add_argument("--seed", type=int, default=0, help="colours, room, gains and noise (default 0)")
@@ -111,6 +113,7 @@ def run(args: argparse.Namespace) -> int:
     config = SynthConfig(
         frames=args.frames, start=args.start, fps=args.fps, rig=rig, renderer=args.renderer, seed=args.seed,
         cycles=CyclesSettings(samples=args.samples), garments=args.garments, shadows=args.shadows,
+        floor=args.floor,
     )
     with tempfile.TemporaryDirectory() as work:
         body, shown = resolve_body(args.subject, args.body, Path(work))

@@ -86,12 +86,43 @@ LOW_CONTRAST = {
 }
 GARMENT_SETS = ("random", *LOW_CONTRAST)
 
+# Floor patterns (``SynthConfig.floor``; both renderers): ``checker`` 0.5 m tiles of two colours (the
+# default), ``plain`` one colour (the first tile colour; Cycles keeps its soft scuff noise), ``planks``
+# staggered boards 0.2 m x 1.2 m, each board a mix of the two colours (Cycles adds seams and grain).
+FLOORS = ("checker", "plain", "planks")
+# the two colours of each pattern before the room's draws scale them (a garment set's floor replaces them)
+FLOOR_BASE = {
+    "checker": ((0.58, 0.56, 0.52), (0.40, 0.40, 0.42)),
+    "plain": ((0.58, 0.56, 0.52), (0.58, 0.56, 0.52)),
+    "planks": ((0.66, 0.50, 0.34), (0.50, 0.36, 0.24)),
+}
+PLANK = (1.2, 0.2)  # board length (along x) and width, metres
+
 
 def floor_colours(garments: str) -> np.ndarray | None:
     """(2, 3) floor tile colours a garment set fixes, or None (``random``: the room's own)."""
     check_garments(garments)
     palette = LOW_CONTRAST.get(garments)
     return None if palette is None else np.asarray(palette.floor, dtype=np.float64)
+
+
+def floor_tiles(floor: str, rng: np.random.Generator, fixed: np.ndarray | None = None) -> np.ndarray:
+    """(2, 3) colours of a floor pattern: :data:`FLOOR_BASE` times two draws from ``rng`` (made
+    whatever the pattern, so a seed gives the same performer on every floor), or ``fixed`` (a garment
+    set's floor, :func:`floor_colours`); ``plain`` uses the first colour twice."""
+    check_floor(floor)
+    base = np.asarray(FLOOR_BASE[floor], dtype=np.float64)
+    tiles = base * rng.uniform(0.9, 1.1, size=(2, 1))
+    if fixed is not None:
+        tiles = np.array(fixed, dtype=np.float64)
+    if floor == "plain":
+        tiles[1] = tiles[0]
+    return np.clip(tiles, 0.0, 1.0)
+
+
+def check_floor(floor: str) -> None:
+    if floor not in FLOORS:
+        raise InputError(f"must be one of {', '.join(FLOORS)}, not {floor!r}", field="floor")
 
 
 def check_garments(garments: str) -> None:

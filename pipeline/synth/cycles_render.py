@@ -1,14 +1,14 @@
 """The realistic synthetic renderer (``mocap synth --renderer cycles``): Blender Cycles as a Blender job.
 
-``pipeline`` never imports bpy: the posed meshes, garment colours, room tints and the calibration go
-to ``python -m blender_addon.synth_cycles JOB.npz OUT`` (a job of :mod:`pipeline.core.blender_job`: the
-same interpreter, bpy as a module) as plain arrays; that script builds a closed room (checkered floor,
-brick walls, ceiling), three area lights and the performer (per-vertex albedo into a cloth-like
-Principled BSDF), renders the clean plates and every frame from every camera with Cycles on the CPU
-(few samples + OpenImageDenoise; each frame by differential rendering: plate + the performer's effect
-+ a crop around the performer), and writes PNGs that are read back here. What the camera adds comes
-afterwards, as in the raster renderer: a per-camera colour gain (white balance) and Gaussian sensor
-noise.
+``pipeline`` never imports bpy: the posed meshes, garment colours, room tints and the calibration go to
+``python -m blender_addon.synth_cycles JOB.npz OUT`` (a job of :mod:`pipeline.core.blender_job`: the
+same interpreter, bpy as a module) as plain arrays; that script builds a closed room (a checkered,
+plain or boarded floor, brick walls, ceiling), three area lights and the performer (per-vertex albedo
+into a cloth-like Principled BSDF), renders the clean plates and every frame from every camera with
+Cycles on the CPU (few samples + OpenImageDenoise; each frame by differential rendering: plate + the
+performer's effect + a crop around the performer), and writes PNGs that are read back here. What the
+camera adds comes afterwards, as in the raster renderer: a per-camera colour gain (white balance) and
+Gaussian sensor noise.
 
 True silhouettes (``gt/masks``) are not taken from Cycles: the project's z-buffer rasteriser draws
 the same triangles with the same cameras exactly and cheaply. Cycles' own coverage of the body (a
@@ -38,6 +38,7 @@ from pipeline.core.progress import Progress
 from pipeline.core.validate import as_rng
 from pipeline.render.raster import render_visibility
 from pipeline.render.scene import project_vertices
+from pipeline.synth.appearance import check_floor, floor_tiles
 
 log = logging.getLogger(__name__)
 
@@ -82,13 +83,13 @@ def cycles_available() -> bool:
     return bpy_available()
 
 
-def room_colours(rng: np.random.Generator | int | None = None, floor: np.ndarray | None = None
-                 ) -> tuple[np.ndarray, np.ndarray]:
-    """Floor tile colours (2, 3) and wall tints (4, 3), display sRGB, drawn like the raster room's
-    (``floor``: tile colours instead of the drawn ones, the draws made all the same)."""
+def room_colours(rng: np.random.Generator | int | None = None, floor: np.ndarray | None = None,
+                 pattern: str = "checker") -> tuple[np.ndarray, np.ndarray]:
+    """Floor colours (2, 3) and wall tints (4, 3), display sRGB, drawn like the raster room's
+    (``floor``: colours instead of the drawn ones, the draws made all the same; ``pattern`` one of
+    :data:`pipeline.synth.appearance.FLOORS`)."""
     rng = as_rng(rng)
-    drawn = np.array([[0.58, 0.56, 0.52], [0.40, 0.40, 0.42]]) * rng.uniform(0.9, 1.1, size=(2, 1))
-    floor = drawn if floor is None else np.asarray(floor, dtype=np.float64)
+    floor = floor_tiles(pattern, rng, floor)
     walls = np.array([[0.75, 0.72, 0.66]]) * (0.85 + 0.05 * np.arange(4))[:, None]
     walls = walls * rng.uniform(0.92, 1.05, size=(4, 3))
     return np.clip(floor, 0, 1), np.clip(walls, 0, 1)
@@ -104,8 +105,10 @@ def _job_arrays(
     settings: CyclesSettings,
     seed: int,
     plates: bool,
+    floor_pattern: str = "checker",
 ) -> dict[str, np.ndarray]:
     size = common_size(cameras, field="size")
+    check_floor(floor_pattern)
     for cam in cameras:
         if cam.is_distorted or cam.fisheye or abs(cam.K[0, 1]) > 1e-9:
             raise InputError(
@@ -119,6 +122,7 @@ def _job_arrays(
         "t": np.stack([cam.t for cam in cameras]),
         "size": np.asarray(size, dtype=np.int64),
         "floor_rgb": np.asarray(floor_rgb, dtype=np.float64),
+        "floor_pattern": np.asarray(floor_pattern),
         "wall_rgb": np.asarray(wall_rgb, dtype=np.float64),
         "room": np.array([ROOM_HALF, ROOM_HEIGHT]),
         "faces": np.asarray(faces, dtype=np.int32),
@@ -224,6 +228,7 @@ def render_session_frames(
     write_png,
     progress: Progress | None = None,
     floor: np.ndarray | None = None,
+    floor_pattern: str = "checker",
 ) -> CyclesOutput:
     """Render a session's plates, frames and masks with Cycles into the session folder ``folder``.
 
@@ -240,10 +245,12 @@ def render_session_frames(
     settings : :class:`CyclesSettings`.
     seed : Cycles' sampling seed.
     write_png : ``(path, rgb_or_grey uint8) -> None`` (the session's writer).
-    floor : (2, 3) floor tile colours instead of the drawn ones (low-contrast garment sets).
+    floor : (2, 3) floor colours instead of the drawn ones (low-contrast garment sets).
+    floor_pattern : one of :data:`pipeline.synth.appearance.FLOORS`.
     """
-    floor_rgb, wall_rgb = room_colours(rng, floor)
-    job = _job_arrays(cameras, faces, vertex_rgb, vertices, floor_rgb, wall_rgb, settings, seed, True)
+    floor_rgb, wall_rgb = room_colours(rng, floor, floor_pattern)
+    job = _job_arrays(cameras, faces, vertex_rgb, vertices, floor_rgb, wall_rgb, settings, seed, True,
+                      floor_pattern)
     work = Path(tempfile.mkdtemp(prefix=".cycles.", dir=folder))
     t0 = time.perf_counter()
     timing = run_blender(job, work, timeout_s=settings.timeout_s, progress=progress)

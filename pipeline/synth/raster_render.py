@@ -1,12 +1,13 @@
 """The fast synthetic renderer (``mocap synth --renderer raster``): a simple room and the performer.
 
-Everything goes through the project's own z-buffer rasteriser (pipeline/render/): a floor of
-checkered tiles and four walls (the clean plate), then the skinned body with per-vertex clothing
-colours, Lambert shading from one key light plus ambient, composited over the plate, plus Gaussian
-sensor noise and a small per-camera gain (white balance) difference. Optionally a hard cast shadow of
-the key light on the floor (``shadows``: the body flattened onto z = 0 along the light and darkened
-into the plate; no soft edges, no self-shadowing). No motion blur: this renderer is for fast tests;
-``--renderer cycles`` is the realistic one.
+Everything goes through the project's own z-buffer rasteriser (pipeline/render/): a floor
+(checkered tiles by default, or plain, or boards: ``SynthConfig.floor``) and four walls (the clean
+plate), then the skinned body with per-vertex clothing colours, Lambert shading from one key light
+plus ambient, composited over the plate, plus Gaussian sensor noise and a small per-camera gain
+(white balance) difference. Optionally a hard cast shadow of the key light on the floor
+(``shadows``: the body flattened onto z = 0 along the light and darkened into the plate; no soft
+edges, no self-shadowing). No motion blur: this renderer is for fast tests; ``--renderer cycles``
+is the realistic one.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from pipeline.camera.model import Camera
 from pipeline.core.validate import as_rng
 from pipeline.render.raster import render_colour, render_silhouette, render_visibility
 from pipeline.render.scene import project_vertices
-from pipeline.synth.appearance import vertex_normals
+from pipeline.synth.appearance import PLANK, floor_tiles, vertex_normals
 
 KEY_LIGHT = np.array([0.35, -0.55, 0.76])  # towards the light: above, in front, to the left
 AMBIENT = 0.45
@@ -59,23 +60,42 @@ def _grid(origin, du, dv, nu, nv):
     return verts.reshape(-1, 3), faces, cell
 
 
-def make_room(rng: np.random.Generator | int | None = None, half: float = 7.0, height: float = 3.0,
-              floor: np.ndarray | None = None) -> Room:
-    """A square room of side ``2 * half`` metres: checkered floor, four walls of different tints.
+def _planks(half: float, floor_a: np.ndarray, floor_b: np.ndarray):
+    """Floor of staggered boards (:data:`PLANK`): a grid of 0.1 m x board-width cells, every board one
+    mix of the two colours, every cell a slight grain (a fixed pattern, not drawn from the room's rng)."""
+    length, width = PLANK
+    cell = 0.1
+    nu, nv = int(round(2 * half / cell)), int(round(2 * half / width))
+    v, f, _ = _grid(np.array([-half, -half, 0.0]), np.array([cell, 0, 0]), np.array([0, width, 0]), nu, nv)
+    iu, iv = (a.reshape(-1) for a in np.meshgrid(np.arange(nu), np.arange(nv), indexing="ij"))
+    pattern = np.random.default_rng(20240)
+    stagger = pattern.uniform(0.0, length, size=nv)
+    board = np.floor(((iu + 0.5) * cell + stagger[iv]) / length).astype(np.int64)
+    mix = pattern.uniform(0.0, 1.0, size=(nv, int(board.max()) + 1))[iv, board]
+    grain = pattern.uniform(0.96, 1.04, size=len(iu))
+    col = (floor_a[None] * (1.0 - mix[:, None]) + floor_b[None] * mix[:, None]) * grain[:, None]
+    return v, f, np.concatenate([col, col])
 
-    ``floor``: (2, 3) tile colours instead of the drawn ones (the draws are made all the same).
+
+def make_room(rng: np.random.Generator | int | None = None, half: float = 7.0, height: float = 3.0,
+              floor: np.ndarray | None = None, pattern: str = "checker") -> Room:
+    """A square room of side ``2 * half`` metres: a floor, four walls of different tints.
+
+    ``floor``: (2, 3) colours instead of the drawn ones (the draws are made all the same);
+    ``pattern``: one of :data:`pipeline.synth.appearance.FLOORS` (default the checkered 0.5 m tiles).
     """
     rng = as_rng(rng)
     tile = 0.5
     n = int(round(2 * half / tile))
     parts_v, parts_f, parts_c = [], [], []
     offset = 0
-    floor_a = np.array([0.58, 0.56, 0.52]) * rng.uniform(0.9, 1.1)
-    floor_b = np.array([0.40, 0.40, 0.42]) * rng.uniform(0.9, 1.1)
-    if floor is not None:
-        floor_a, floor_b = np.asarray(floor, dtype=np.float64)
-    v, f, cell = _grid(np.array([-half, -half, 0.0]), np.array([tile, 0, 0]), np.array([0, tile, 0]), n, n)
-    col = np.where((cell % 2 == 0)[:, None], floor_a, floor_b)
+    floor_a, floor_b = floor_tiles(pattern, rng, floor)
+    if pattern == "planks":
+        v, f, col = _planks(half, floor_a, floor_b)
+    else:
+        origin = np.array([-half, -half, 0.0])
+        v, f, cell = _grid(origin, np.array([tile, 0, 0]), np.array([0, tile, 0]), n, n)
+        col = np.where((cell % 2 == 0)[:, None], floor_a, floor_b)
     parts_v.append(v), parts_f.append(f), parts_c.append(col)
     offset += len(v)
     nh = int(round(height / tile))

@@ -43,7 +43,7 @@ from pipeline.core.progress import Progress, report
 from pipeline.core.validate import as_rng
 from pipeline.io.joints_csv import JointPositions, write_joints_csv
 from pipeline.io.motion import Motion
-from pipeline.synth.appearance import check_garments, floor_colours, make_appearance
+from pipeline.synth.appearance import check_floor, check_garments, floor_colours, make_appearance
 from pipeline.synth.cameras import RingRig
 from pipeline.synth.cycles_render import CyclesSettings, render_session_frames
 from pipeline.synth.raster_render import make_room, render_performer, render_plates
@@ -69,6 +69,8 @@ class SynthConfig:
     garments : one of :data:`pipeline.synth.appearance.GARMENT_SETS` (``random``: drawn from the seed;
         ``grey``, ``beige``, ``dark``: low-contrast clothes on a floor of nearly their colour).
     shadows : the raster renderer casts the key light's shadow on the floor (Cycles always does).
+    floor : the floor's pattern, one of :data:`pipeline.synth.appearance.FLOORS` (``checker`` 0.5 m
+        tiles, ``plain``, ``planks``); its colours are the room's draws or the garment set's floor.
     """
 
     frames: int | None = 60
@@ -81,9 +83,11 @@ class SynthConfig:
     cycles: CyclesSettings = field(default_factory=CyclesSettings)
     garments: str = "random"
     shadows: bool = False
+    floor: str = "checker"
 
     def __post_init__(self) -> None:
         check_garments(self.garments)
+        check_floor(self.floor)
         if self.frames is not None and self.frames < 1:
             raise InputError(f"need at least one frame, got {self.frames}", field="frames")
         if self.start < 0:
@@ -190,7 +194,8 @@ def make_session(
     try:
         write_calibration(tmp / "calibration.toml", calib)
         floor = floor_colours(config.garments)
-        room = make_room(rng, floor=floor)  # drawn for both renderers: a seed gives the same performer
+        # drawn for both renderers: a seed gives the same performer
+        room = make_room(rng, floor=floor, pattern=config.floor)
         plates = render_plates(room, cams) if config.renderer == "raster" else None
         gains = rng.uniform(0.93, 1.07, size=(len(cams), 3))
         appearance = make_appearance(shown.mesh, shown.skeleton, rng, config.garments)
@@ -208,7 +213,7 @@ def make_session(
             cycles_info = render_session_frames(
                 tmp, verts, shown.mesh.faces, appearance.vertex_rgb, cams, rng,
                 gains=gains, noise=config.noise, settings=config.cycles, seed=config.seed,
-                write_png=_write_png, progress=progress, floor=floor,
+                write_png=_write_png, progress=progress, floor=floor, floor_pattern=config.floor,
             )
         else:
             for f in range(len(poses)):
@@ -241,6 +246,7 @@ def make_session(
             "seed": config.seed,
             "renderer": config.renderer,
             "garment_set": config.garments,
+            "floor": config.floor,
             "raster_shadows": config.shadows,
             "body": body.kind,
             "measured_height_m": float(shown.mesh.vertices[:, 2].max() - shown.mesh.vertices[:, 2].min()),
