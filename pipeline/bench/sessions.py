@@ -5,11 +5,15 @@ performed by two MakeHuman subjects (A: 1.80 m, 80 kg, male; B: 1.62 m, 56 kg, f
 low-contrast variants (#15: ``walk_A_grey`` light grey-blue clothes on a light grey floor,
 ``walk_B_beige`` beige on a light beige floor, ``jumps_A_dark`` dark on dark; see
 :data:`pipeline.synth.appearance.LOW_CONTRAST`), only rendered when named (``--only``) or with
-``--low-contrast``. All are filmed by the
-default 4-camera ring at 640x480, 60 frames at 30 fps, rendered by ``--renderer cycles`` (default)
-or ``raster`` (``--shadows``: with the key light's cast shadow, tag suffix ``_sh``)
-and cached in ``$MOCAP_CACHE/bench_sessions/<name>_<renderer>_<W>x<H>_f<frames>_s<samples>/``; a
-session already in the cache is reused, not rendered again. The tracking benchmarks (#7) read them.
+``--low-contrast``. The widened set (#16, ``--widened`` or by name with ``--only``:
+:data:`WIDENED_SESSIONS`) adds six sessions of other stretches of 01_01 and of 131_01 (a squat, a deep
+crouch and an arm raised at frame 0, two half-turns, the highest jump; found by
+benchmarks/sessions/scan_clips.py), six more subjects from 1.50 to 2.00 m and 45 to 115 kg, both
+genders, low-contrast garments and plain and boarded floors (``BenchSession.floor``). All are filmed by
+the default 4-camera ring at 640x480, 60 frames at 30 fps, rendered by ``--renderer cycles`` (default)
+or ``raster`` (``--shadows``: with the key light's cast shadow, tag suffix ``_sh``) and cached in
+``$MOCAP_CACHE/bench_sessions/<name>_<renderer>_<W>x<H>_f<frames>_s<samples>/``; a session already in
+the cache is reused, not rendered again. The tracking benchmarks (#7) read them.
 
 Reported: the render time per image (the mean wall time of one beauty image inside Blender, scene set
 up; and its CPU time, which is what an unloaded machine would take divided by its cores), against
@@ -36,7 +40,13 @@ DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "cmu"
 
 @dataclass(frozen=True)
 class BenchSession:
-    """A benchmark session: ``clip`` (a CMU data file) from frame ``start`` performed by ``subject``."""
+    """A benchmark session: ``clip`` (a CMU data file) from frame ``start`` performed by ``subject``.
+
+    ``start`` counts frames of the clip as a session takes it: its leading T-pose frame dropped, then
+    resampled to 30 fps (:func:`pipeline.synth.session.clip_frames`; 01_01 has 688 such frames, 131_01
+    249, 12_01 131). ``garments`` is a garment set, ``floor`` a floor pattern
+    (:data:`pipeline.synth.appearance.GARMENT_SETS`, :data:`~pipeline.synth.appearance.FLOORS`).
+    """
 
     name: str
     clip: str
@@ -44,11 +54,19 @@ class BenchSession:
     subject: str
     seed: int
     garments: str = "random"
+    floor: str = "checker"
 
 
 SUBJECTS = {
     "A": "height=1.80,weight=80,gender=1",
     "B": "height=1.62,weight=56,gender=0",
+    # the widened set's: 1.50 to 2.00 m (the top of the shape space's range), 45 to 115 kg, both genders
+    "C": "height=1.50,weight=45,gender=0",
+    "D": "height=2.00,weight=115,gender=1",
+    "E": "height=1.68,weight=95,gender=0",
+    "F": "height=1.82,weight=75,gender=1",
+    "G": "height=1.92,weight=62,gender=1",
+    "H": "height=1.58,weight=70,gender=1",
 }
 SESSIONS = (
     BenchSession("walk_A", "12_01.bvh", 0, "A", 11),
@@ -61,7 +79,23 @@ LOW_CONTRAST_SESSIONS = (
     BenchSession("walk_B_beige", "12_01.bvh", 0, "B", 22, "beige"),
     BenchSession("jumps_A_dark", "01_01.bvh", 390, "A", 23, "dark"),
 )
-ALL_SESSIONS = SESSIONS + LOW_CONTRAST_SESSIONS
+# The widened set (#16): stretches found by benchmarks/sessions/scan_clips.py (frame numbers at 30 fps,
+# see BenchSession), each reason in benchmarks/sessions/README.md. Every stretch fits 60 frames.
+WIDENED_SESSIONS = (
+    # 131_01 in its deepest crouch (pelvis at 0.48 of its standing height, knees bent 108 deg), rising
+    BenchSession("crouch_F", "131_01_3dsmax_naming.bvh", 100, "F", 31, "random", "plain"),
+    # 131_01 with one arm raised (hand at the top of the head), feet 0.9 m apart; then a crouching turn
+    BenchSession("armup_C_grey", "131_01_3dsmax_naming.bvh", 60, "C", 32, "grey", "planks"),
+    # 01_01 in the squat before a forward jump (pelvis 0.72, knees 88 deg)
+    BenchSession("squat_D", "01_01.bvh", 49, "D", 33, "random", "planks"),
+    # 01_01 turning round on the spot (180 deg over frames 260-300), then a squat and a jump
+    BenchSession("turn_E_beige", "01_01.bvh", 255, "E", 34, "beige", "plain"),
+    # 01_01 turning back, the fastest half-turn (164 deg in 30 frames), then a squat and a jump
+    BenchSession("turnback_G", "01_01.bvh", 489, "G", 35, "random", "checker"),
+    # 01_01 from just before its highest jump (the lower foot 0.35 m up at frame 612)
+    BenchSession("jump_H_dark", "01_01.bvh", 600, "H", 36, "dark", "checker"),
+)
+ALL_SESSIONS = SESSIONS + LOW_CONTRAST_SESSIONS + WIDENED_SESSIONS
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -80,9 +114,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--cameras", type=int, default=4, help="cameras on the ring (default 4)")
     parser.add_argument("--only", default=None, help="comma-separated session names (default all: "
                         + ",".join(s.name for s in SESSIONS) + "; low-contrast: "
-                        + ",".join(s.name for s in LOW_CONTRAST_SESSIONS) + ")")
+                        + ",".join(s.name for s in LOW_CONTRAST_SESSIONS) + "; widened: "
+                        + ",".join(s.name for s in WIDENED_SESSIONS) + ")")
     parser.add_argument("--low-contrast", action="store_true",
                         help="add the low-contrast garment sessions to the default set")
+    parser.add_argument("--widened", action="store_true",
+                        help="the widened set instead of the default one (more motions, subjects "
+                        "1.50-2.00 m, crouched and arm-up starts, other floors)")
     parser.add_argument("--shadows", action="store_true",
                         help="raster renderer: cast the key light's shadow on the floor")
     parser.add_argument("--force", action="store_true", help="render again even if cached")
@@ -135,7 +173,8 @@ def _raster_seconds_per_image(session: Path, shown, frames: int) -> float:
 
 def choose_sessions(args: argparse.Namespace) -> tuple[BenchSession, ...]:
     """The sessions ``--only`` names (any of :data:`ALL_SESSIONS`), else the default set (plus the
-    low-contrast ones with ``--low-contrast``)."""
+    low-contrast ones with ``--low-contrast``), or the widened set with ``--widened`` (plus the
+    low-contrast ones with both)."""
     from pipeline.core.errors import InputError
 
     if args.only:
@@ -144,7 +183,8 @@ def choose_sessions(args: argparse.Namespace) -> tuple[BenchSession, ...]:
         if unknown:
             raise InputError(f"unknown session(s) {unknown}", field="--only")
         return tuple(s for s in ALL_SESSIONS if s.name in names)
-    return ALL_SESSIONS if getattr(args, "low_contrast", False) else SESSIONS
+    base = WIDENED_SESSIONS if getattr(args, "widened", False) else SESSIONS
+    return base + (LOW_CONTRAST_SESSIONS if getattr(args, "low_contrast", False) else ())
 
 
 def session_tag(spec: BenchSession, args: argparse.Namespace) -> str:
@@ -178,7 +218,7 @@ def run(args: argparse.Namespace) -> dict:
                 frames=args.frames, start=spec.start, fps=30.0,
                 rig=RingRig(count=args.cameras, size=(w, h)), renderer=args.renderer, seed=spec.seed,
                 cycles=CyclesSettings(samples=args.samples, alpha_frames=(0,)),
-                garments=spec.garments, shadows=bool(getattr(args, "shadows", False)),
+                garments=spec.garments, shadows=bool(getattr(args, "shadows", False)), floor=spec.floor,
             )
             make_session(
                 load_motion(args.data / spec.clip), out, body=body, render_body=shown, config=config,
@@ -196,6 +236,8 @@ def run(args: argparse.Namespace) -> dict:
             "clip": spec.clip,
             "start": spec.start,
             "subject": SUBJECTS[spec.subject],
+            "garments": spec.garments,
+            "floor": spec.floor,
             "path": str(out),
             "cached": cached,
             "frames": doc["frames"],
@@ -211,13 +253,13 @@ def run(args: argparse.Namespace) -> dict:
             "generation_wall_s": None if cached else wall,
         })
     print(f"benchmark sessions in {root} ({w}x{h}, {args.cameras} cameras, {args.frames} frames at 30 fps)")
-    print(f"  {'session':<9}{'frames':>7}{'cached':>7}{'s/image':>9}{'cpu s':>8}{'raster s':>10}"
+    print(f"  {'session':<15}{'frames':>7}{'cached':>7}{'s/image':>9}{'cpu s':>8}{'raster s':>10}"
           f"{'ratio':>9}{'IoU':>8}")
     for r in rows:
         def num(v, fmt):
             return format(v, fmt) if v is not None else "-"
 
-        print(f"  {r['name']:<9}{r['frames']:>7}{'yes' if r['cached'] else 'no':>7}"
+        print(f"  {r['name']:<15}{r['frames']:>7}{'yes' if r['cached'] else 'no':>7}"
               f"{num(r['seconds_per_image'], '.2f'):>9}{num(r['cpu_seconds_per_image'], '.2f'):>8}"
               f"{r['raster_seconds_per_image']:>10.4f}{num(r['ratio_vs_raster'], '.0f'):>9}"
               f"{num(r['alpha_iou_min'], '.4f'):>8}")
