@@ -23,6 +23,7 @@ import pytest
 
 from pipeline.camera.calibration import read_calibration
 from pipeline.camera.model import Camera
+from pipeline.core.errors import InputError
 from pipeline.demo import DEMO_CLIP
 from pipeline.evaluate.metrics import EVALUATION_JOINTS
 from pipeline.io.bvh import read_bvh
@@ -196,3 +197,27 @@ def test_differential_rendering_agrees_with_direct_rendering(tmp_path):
         depth_direct, depth_diff = (direct - plate)[shadow].mean(), (diff - plate)[shadow].mean()
         # measured -5.9 / -5.8 and -18.5 / -19.8; without the pair's effect (plate only) -5.9 / -0.7
         assert depth_direct < -3 and abs(depth_diff - depth_direct) < 0.25 * abs(depth_direct), cam.name
+
+
+def test_cycles_floor_patterns(tmp_path):
+    """``plain`` is one colour (only the soft scuff noise), ``planks`` boards of different shades."""
+    cams = RingRig(count=1, size=(96, 72), fov=50.0).cameras()
+    verts, faces = _sphere(np.array([0.0, 0.0, 1.0]), 0.1)
+    wood = np.array([[0.66, 0.50, 0.34], [0.50, 0.36, 0.24]])
+    floors = {}
+    for pattern in ("plain", "planks"):
+        tiles = np.stack([wood[0], wood[0]]) if pattern == "plain" else wood
+        job = _job_arrays(cams, faces, np.full((len(verts), 3), 0.7), verts[None], tiles,
+                          np.full((4, 3), 0.7), CyclesSettings(samples=2), seed=0, plates=True,
+                          floor_pattern=pattern)
+        assert str(job["floor_pattern"]) == pattern
+        run_blender(job, tmp_path / pattern)
+        plate = cv2.imread(str(tmp_path / pattern / "background" / "cam_0.png")).astype(float)
+        floors[pattern] = plate[48:70, 8:88]  # the lower part of the ring camera's view is floor
+    # the local variation (minus a blur: the lights' slow fall-off is not texture)
+    spread = {p: float(np.std(g - cv2.GaussianBlur(g, (0, 0), 3.0)))
+              for p, g in ((p, f.mean(axis=2)) for p, f in floors.items())}
+    assert spread["planks"] > 2.0 * spread["plain"], spread
+    with pytest.raises(InputError, match="floor"):
+        _job_arrays(cams, faces, np.full((len(verts), 3), 0.7), verts[None], wood, np.full((4, 3), 0.7),
+                    CyclesSettings(), seed=0, plates=True, floor_pattern="carpet")
