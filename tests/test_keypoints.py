@@ -25,8 +25,10 @@ from pipeline.observe.landmark_model import (
     MODEL_INDICES,
     default_offsets,
     fit_offsets,
+    MIRRORS,
     inconsistent_views,
     model_points,
+    relabel_mirrored,
     triangulate_ransac,
 )
 from pipeline.observe.likelihood import LIKELIHOODS, make_likelihood
@@ -124,6 +126,42 @@ def test_ransac_drops_the_view_that_follows_another_person(walk, tmp_path):
     pts2, inl2, _ = triangulate_ransac(s2.cameras, *kp2.frame(1))
     assert inconsistent_views(inl2, kp2.frame(1)[1]).tolist() == [False, False, True, False]
     assert np.nanmax(np.linalg.norm(pts2[MODEL_INDICES] - truth, axis=-1)) < 0.08
+
+
+def test_a_view_with_left_and_right_swapped_is_relabelled_not_dropped(walk, tmp_path):
+    root, session, body, poses = walk
+    # the true landmarks, the cameras zoomed 2x so that the person fills 60 % of the image diagonal
+    # as on the Pose2Sim capture (at the ring rig's 30 % a swapped hip moves less than the 3 % inlier
+    # distance); nothing is rendered
+    cams = [dataclasses.replace(c, K=c.K * [[2], [2], [1]]) for c in session.cameras]
+    pts = model_points(poses[1:2], body.skeleton, default_offsets(body.skeleton))[0]
+    xy = np.full((4, N_LANDMARKS, 2), np.nan)
+    xy[:, MODEL_INDICES] = [c.project(pts) for c in cams]
+    xy += np.random.default_rng(3).normal(0, NOISE_PX, xy.shape)
+    vis = np.where(np.isfinite(xy[..., 0]), 0.9, 0.0)
+    _, _, none = relabel_mirrored(cams, xy, vis)
+    assert none == [None] * 4  # consistent views stay as they are
+    for kind, view in (("body", 2), ("arms", 0)):
+        swapped = xy.copy()
+        swapped[view] = xy[view, MIRRORS[kind]]
+        _, inl, _ = triangulate_ransac(cams, swapped, vis)
+        assert inl[view].sum() < inl[view ^ 1].sum()  # swapped landmarks are outliers ...
+        fixed, fixed_vis, applied = relabel_mirrored(cams, swapped, vis)
+        assert applied == [kind if c == view else None for c in range(4)]  # ... until relabelled
+        np.testing.assert_array_equal(fixed, xy)
+        np.testing.assert_array_equal(fixed_vis, vis)
+    # a view on another person does not improve by swapping: left for inconsistent_views to drop
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "calibration.toml").write_bytes((root / "calibration.toml").read_bytes())
+    for c in session.names:
+        (other / c).symlink_to(root / c)
+    s2 = fake_landmarks(other, poses, body.skeleton, np.random.default_rng(1), shift={2: [1.2, 0.4, 0.0]})
+    kp2 = load_session_keypoints(other, s2.cameras, s2.n_frames)
+    xy2, vis2, applied = relabel_mirrored(s2.cameras, *kp2.frame(1))
+    assert applied == [None] * 4
+    _, inl2, _ = triangulate_ransac(s2.cameras, xy2, vis2)
+    assert inconsistent_views(inl2, vis2).tolist() == [False, False, True, False]
 
 
 def test_keypoint_energy_is_lowest_at_the_true_pose(walk):

@@ -34,10 +34,12 @@ def run(args: argparse.Namespace) -> int:
             progress=ProgressBar("segment", unit="frames"),
         )
     dropped = ", ".join(f"{k} {v}" for k, v in summary["dropped"].items() if v) or "none"
+    swapped = ", ".join(f"{k} {v}" for k, v in summary.get("relabelled", {}).items() if v) or "none"
     per = summary.get("seconds_per_image")
     print(
         f"segmented {summary['frames']} frames ({summary['skipped']} already done) -> {args.session}/masks, "
-        f"{args.session}/keypoints; views dropped (another person): {dropped}"
+        f"{args.session}/keypoints; views dropped (another person): {dropped}; "
+        f"left and right relabelled: {swapped}"
         + (f"; {per:.3f} s per image" if per is not None else "")
     )
     return 0

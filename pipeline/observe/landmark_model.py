@@ -9,6 +9,10 @@ indices are those of :data:`pipeline.observe.keypoints.LANDMARKS`.
   pairs are tried, so it is exhaustive).
 - :func:`inconsistent_views`: views most of whose landmarks are outliers of that triangulation: the
   detector followed another person there (cam01 of the Pose2Sim demo has a second one).
+- :func:`relabel_mirrored`: views whose landmarks fit the others once the person's left and right
+  are swapped (whole body, arms or legs): the detector saw the right person but mislabelled the
+  sides (the demo's cam02, frames 41-61, when the performer turns his back to it); they are
+  relabelled, not dropped.
 - :data:`MODEL_LANDMARKS`: which landmark rides on which joint's frame, and where on it by default.
   MediaPipe's shoulders, hips and ankles are not our joint centres: :func:`fit_offsets` moves each
   point in its joint's frame to where the landmarks are seen at the initial pose, and
@@ -30,7 +34,7 @@ from pipeline.body.skeleton import BodySkeleton
 from pipeline.camera.model import triangulate
 from pipeline.core.atomic import atomic_save
 from pipeline.core.errors import InputError
-from pipeline.observe.keypoints import landmark_index
+from pipeline.observe.keypoints import LANDMARKS, landmark_index
 
 # landmark -> (joint whose frame carries it, default offset at the rest pose in world axes, metres).
 # The person faces -Y at rest (assets/skeleton.toml), so the nose is at -Y of the head joint.
@@ -65,7 +69,9 @@ def reproject(cameras: Sequence, points: np.ndarray) -> np.ndarray:
     pts = np.asarray(points, dtype=np.float64)
     ok = np.all(np.isfinite(pts), axis=-1)
     safe = np.where(ok[:, None], pts, 0.0)
-    out = np.stack([c.project(safe) for c in cameras])
+    # a few dozen points: the camera's numpy steps; the parallel kernel of project_points costs more
+    # in thread start-up than in work here (35 of the 40 ms of a 4-view call on a loaded machine)
+    out = np.stack([c.camera_points_to_pixels(c.world_to_camera(safe)) for c in cameras])
     out[:, ~ok] = np.nan
     return out
 
@@ -99,11 +105,17 @@ def triangulate_ransac(
     best_count = np.zeros(n, dtype=int)
     best_cost = np.full(n, np.inf)
     best_inl = np.zeros((c, n), dtype=bool)
-    for a, b in itertools.combinations(range(c), 2):
-        px = np.full_like(xy, np.nan)
-        px[[a, b]] = np.where(seen[[a, b], :, None], xy[[a, b]], np.nan)
-        cand = triangulate(list(cameras), px)  # (L, 3)
-        err = np.linalg.norm(reproject(cameras, cand) - xy, axis=-1)
+    # every pair's proposals in one triangulation (the undistortion of the pixels is most of its cost)
+    pairs = list(itertools.combinations(range(c), 2))
+    px = np.full((c, len(pairs), n, 2), np.nan)
+    for k, pair in enumerate(pairs):
+        for v in pair:
+            px[v, k] = np.where(seen[v, :, None], xy[v], np.nan)
+    cands = triangulate(list(cameras), px)  # (P, L, 3)
+    errs = np.linalg.norm(reproject(cameras, cands.reshape(-1, 3)).reshape(c, len(pairs), n, 2)
+                          - xy[:, None], axis=-1)  # fmt: skip
+    for k in range(len(pairs)):
+        err = errs[:, k]  # (C, L)
         inl = seen & (err < tol)
         count = inl.sum(0)
         cost = np.where(inl, err / tol, 1.0).sum(0, where=seen)
@@ -141,6 +153,83 @@ def inconsistent_views(
     if int((n_seen >= min_landmarks).sum()) < 3:
         bad[:] = False
     return bad
+
+
+def _other_side(name: str) -> str:
+    swap = {"left": "right", "right": "left"}
+    return "_".join(swap.get(part, part) for part in name.split("_"))
+
+
+def _mirror(names: Sequence[str]) -> np.ndarray:
+    """(33,) index permutation that swaps the left and right landmarks among ``names`` (others stay)."""
+    perm = np.arange(len(LANDMARKS))
+    for k, n in enumerate(LANDMARKS):
+        if n in names:
+            perm[k] = LANDMARKS.index(_other_side(n))
+    return perm
+
+
+_SIDED = [n for n in LANDMARKS if _other_side(n) != n]
+_ARMS = ("shoulder", "elbow", "wrist", "pinky", "index", "thumb")
+_LEGS = ("hip", "knee", "ankle", "heel", "foot")
+# the relabellings tried: the whole body (a person seen from behind taken as facing the camera),
+# the arms only, the legs only (crossed legs, a side view)
+MIRRORS: dict[str, np.ndarray] = {
+    "body": _mirror(_SIDED),
+    "arms": _mirror([n for n in _SIDED if n.split("_")[1] in _ARMS]),
+    "legs": _mirror([n for n in _SIDED if n.split("_")[1] in _LEGS]),
+}
+
+
+def relabel_mirrored(
+    cameras: Sequence,
+    xy: np.ndarray,
+    visibility: np.ndarray,
+    *,
+    min_gain: float = 0.15,
+    min_visibility: float = 0.3,
+    min_landmarks: int = 6,
+) -> tuple[np.ndarray, np.ndarray, list[str | None]]:
+    """Swap left and right in the views where that makes them agree with the other views.
+
+    Per view (the one with the most RANSAC outliers first), each relabelling of :data:`MIRRORS` is
+    tried with the other views as they are; the one with the most inliers of
+    :func:`triangulate_ransac` is kept when it adds at least ``min_gain`` of the view's visible
+    landmarks (and at least 2) to the inliers. A view on another person does not improve by
+    swapping and is left for :func:`inconsistent_views`.
+
+    Returns
+    -------
+    xy (C, 33, 2), visibility (C, 33) relabelled (copies), and per view the relabelling applied
+    (a key of :data:`MIRRORS`) or None.
+    """
+    xy = np.array(xy, dtype=np.float64)
+    vis = np.array(visibility, dtype=np.float64)
+    seen = np.isfinite(xy).all(-1) & (vis >= min_visibility)
+    applied: list[str | None] = [None] * len(xy)
+    if int((seen.sum(1) >= min_landmarks).sum()) < 3:  # two views always agree with each other
+        return xy, vis, applied
+    _, inliers, _ = triangulate_ransac(cameras, xy, vis, min_visibility=min_visibility)
+    outliers = (seen & ~inliers).sum(1)
+    for c in np.argsort(-outliers, kind="stable"):
+        n_seen = int(seen[c].sum())
+        gain = max(2, int(np.ceil(min_gain * n_seen)))
+        if n_seen < min_landmarks or outliers[c] < gain:  # a relabelling cannot gain enough
+            continue
+        best, best_count = None, int(inliers[c].sum())
+        need = best_count + gain
+        for name, perm in MIRRORS.items():
+            trial_xy, trial_vis = xy.copy(), vis.copy()
+            trial_xy[c], trial_vis[c] = xy[c, perm], vis[c, perm]
+            _, inl, _ = triangulate_ransac(cameras, trial_xy, trial_vis, min_visibility=min_visibility)
+            count = int(inl[c].sum())
+            if count >= need and count > best_count:
+                best, best_count = name, count
+        if best is not None:
+            xy[c], vis[c] = xy[c, MIRRORS[best]], vis[c, MIRRORS[best]]
+            applied[c] = best
+            _, inliers, _ = triangulate_ransac(cameras, xy, vis, min_visibility=min_visibility)
+    return xy, vis, applied
 
 
 # ---------------------------------------------------------------------------------- model points

@@ -11,9 +11,12 @@ Writes, for every camera ``<cam>`` and frame ``f`` of the range:
 
 Frames are processed in order, all cameras of a frame together, one detector per camera (MediaPipe
 tracks the person from frame to frame in its video mode). After each frame the landmarks of the
-views are triangulated by RANSAC (:func:`~pipeline.observe.landmark_model.triangulate_ransac`);
-a view whose landmarks are mostly outliers followed someone else (the Pose2Sim demo's cam01 has a
-second person) and is dropped for that frame (NaN landmarks, the previous mask held). Each file
+views are triangulated by RANSAC (:func:`~pipeline.observe.landmark_model.triangulate_ransac`).
+A view whose landmarks agree with the others once the person's left and right are swapped (the
+detector took a back view for a front view: the demo's cam02 for 20 frames) is relabelled
+(:func:`~pipeline.observe.landmark_model.relabel_mirrored`); its mask is the right person's and is
+kept. A view whose landmarks are still mostly outliers followed someone else (the Pose2Sim demo's
+cam01 has a second person) and is dropped for that frame (NaN landmarks, the previous mask held). Each file
 is written atomically (temporary file, then rename): a crash or a video that fails mid-way leaves
 whole files only, and the keypoint files hold exactly the frames done, so a second run resumes
 (frames already in the keypoint files are skipped).
@@ -46,7 +49,7 @@ from pipeline.observe.keypoints import (
     read_camera_keypoints,
     write_camera_keypoints,
 )
-from pipeline.observe.landmark_model import inconsistent_views, triangulate_ransac
+from pipeline.observe.landmark_model import inconsistent_views, relabel_mirrored, triangulate_ransac
 
 log = logging.getLogger(__name__)
 
@@ -180,8 +183,8 @@ def segment_session(
     rows = [_existing(p, c, frames.start, frames.stop) for p, c in zip(kp_paths, cams, strict=True)]
     done = set.intersection(*(set(r.frames) for r in rows)) if rows else set()
     todo = [f for f in frames if f not in done]
-    summary = {"frames": len(todo), "skipped": len(frames) - len(todo),
-               "dropped": {c.name: 0 for c in cams}, "no_person": {c.name: 0 for c in cams}}  # fmt: skip
+    summary = {"frames": len(todo), "skipped": len(frames) - len(todo), "dropped": {c.name: 0 for c in cams},
+               "relabelled": {c.name: 0 for c in cams}, "no_person": {c.name: 0 for c in cams}}  # fmt: skip
     if not todo:
         log.info("all %d frames already segmented", len(frames))
         return summary
@@ -206,6 +209,7 @@ def segment_session(
             for c, d in enumerate(found):
                 if d is not None:
                     xy[c], vis[c] = d.xy, d.visibility
+            xy, vis, mirrored = relabel_mirrored(cams, xy, vis)  # left and right swapped in a view
             _, inliers, _ = triangulate_ransac(cams, xy, vis)
             bad = inconsistent_views(inliers, vis)
             for c, cam in enumerate(cams):
@@ -230,6 +234,9 @@ def segment_session(
                         f, np.full((N_LANDMARKS, 2), np.nan, np.float32), np.zeros(N_LANDMARKS, np.float32)
                     )
                     continue
+                if mirrored[c] is not None:
+                    summary["relabelled"][cam.name] += 1
+                    log.info("frame %d, camera %s: left and right swapped (%s)", f, cam.name, mirrored[c])
                 if d is None:
                     summary["no_person"][cam.name] += 1
                     mask = np.zeros((cam.height, cam.width), np.uint8)
