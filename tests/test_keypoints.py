@@ -22,10 +22,10 @@ from pipeline.observe.keypoints import (
     write_camera_keypoints,
 )
 from pipeline.observe.landmark_model import (
+    MIRRORS,
     MODEL_INDICES,
     default_offsets,
     fit_offsets,
-    MIRRORS,
     inconsistent_views,
     model_points,
     relabel_mirrored,

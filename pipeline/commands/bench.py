@@ -1,4 +1,4 @@
-"""``mocap bench io|body|optimisers|render|likelihood|sessions|silhouettes|track [--json PATH]``."""
+"""``mocap bench NAME [--json PATH]``: NAME one of :data:`BENCHES` (``pipeline/bench/<name>.py``)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,8 @@ import sys
 
 from pipeline.core.atomic import atomic_write
 
-BENCHES = ("io", "body", "optimisers", "render", "likelihood", "sessions", "silhouettes", "track", "needle")
+BENCHES = ("io", "body", "optimisers", "render", "likelihood", "sessions", "silhouettes", "track", "needle",
+           "real")  # fmt: skip
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -39,7 +39,6 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"segmented {summary['frames']} frames ({summary['skipped']} already done) -> {args.session}/masks, "
         f"{args.session}/keypoints; views dropped (another person): {dropped}; "
-        f"left and right relabelled: {swapped}"
-        + (f"; {per:.3f} s per image" if per is not None else "")
+        f"left and right relabelled: {swapped}" + (f"; {per:.3f} s per image" if per is not None else "")
     )
     return 0
