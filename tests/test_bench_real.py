@@ -72,6 +72,7 @@ def test_the_true_motion_scores_as_the_truth_and_one_off_leaves_the_person(real,
     assert off["iou_mean"] < 0.1 and off["keypoint_median_px"] > 20
     assert off["frames_left"] == N_FRAMES and off["frames_left_list"] == [0, 1, 2]
     assert true["seconds_per_frame"] == 3.0
+    assert doc["triangulated"]["keypoint_median_px"] < 0.1  # exact landmarks triangulate exactly
     table = capsys.readouterr().out
     assert "IoU cam_0 / cam_1 / cam_2 / cam_3" in table and "contact sheet" in table
     # the sheet: frames 0 and 2 (rows), 4 cameras x 2 runs (tiles 96 px high), a header

@@ -15,6 +15,9 @@ Real footage has no ground truth; the evidence ``mocap segment`` leaves in the s
   lies inside the mask dilated by ``--dilate`` of the image diagonal (a joint outside the image counts
   as outside); a frame is *left* when some joint is inside in fewer than ``--min-views`` views (the
   issue's target: every joint in >= 3 of 4 views, on every frame).
+- **Triangulated landmarks** (once per session, no run): the same keypoint error of each frame's
+  landmarks triangulated by RANSAC over views and reprojected: what the detector's agreement between
+  views and the calibration allow without a body model.
 - **s/frame**: wall-clock seconds per tracked frame from ``OUT/timings.json``, and the frames the
   tracker re-initialised from the landmarks (``OUT/report.json``).
 
@@ -218,6 +221,33 @@ def measure_run(run: Run, session, frames: np.ndarray, keypoints, *, resolution:
     }
 
 
+def triangulated_landmarks(session, frames: np.ndarray, keypoints) -> dict:
+    """The keypoint error of no body at all: each frame's landmarks triangulated by RANSAC over views
+    (:func:`~pipeline.observe.landmark_model.triangulate_ransac`, as Pose2Sim and FreeMoCap do) and
+    reprojected, the same landmarks and visibility as :func:`measure_run` (a floor set by the
+    detector's disagreement between views and the calibration, not a bound: a body model may land
+    nearer some landmarks than their triangulation's outliers do)."""
+    from pipeline.observe.landmark_model import MODEL_INDICES, reproject, triangulate_ransac
+
+    err = np.full((len(frames), session.n_cameras, len(MODEL_INDICES)), np.nan)
+    for k, f in enumerate(frames):
+        xy, vis = keypoints.frame(int(f))
+        points = triangulate_ransac(session.cameras, xy, vis)[0][MODEL_INDICES]
+        e = np.linalg.norm(reproject(session.cameras, points) - xy[:, MODEL_INDICES], axis=-1)
+        e[vis[:, MODEL_INDICES] <= KEYPOINT_VISIBILITY] = np.nan
+        err[k] = e
+    ok = np.isfinite(err).any()
+    return {
+        "label": "triangulated",
+        "keypoint_median_px": round(float(np.nanmedian(err)), 1) if ok else None,
+        "keypoint_p90_px": round(float(np.nanpercentile(err, 90)), 1) if ok else None,
+        "keypoint_median_px_per_camera": {
+            n: (round(float(np.nanmedian(err[:, c])), 1) if np.isfinite(err[:, c]).any() else None)
+            for c, n in enumerate(session.names)
+        },
+    }
+
+
 # ------------------------------------------------------------------------------------ the sheet
 
 
@@ -377,7 +407,10 @@ def run(args: argparse.Namespace) -> dict:
         log.info("measuring %s (%d frames)", r.label, len(frames))
         records.append(measure_run(r, session, frames, keypoints, resolution=args.resolution,
                                    dilate=args.dilate, min_views=args.min_views))  # fmt: skip
+    floor = triangulated_landmarks(session, frames, keypoints)
     print(_table(records))
+    print(f"{'(landmarks triangulated per frame, no body)':<61} {floor['keypoint_median_px']:>5.1f} "
+          f"({floor['keypoint_p90_px']:.0f})")  # fmt: skip
     result = {
         "session": str(args.session),
         "frames": [int(frames[0]), int(frames[-1]) + 1],
@@ -386,6 +419,7 @@ def run(args: argparse.Namespace) -> dict:
         "min_views": args.min_views,
         "targets": TARGETS,
         "runs": records,
+        "triangulated": floor,
     }
     if args.sheet is not None:
         shown = [int(f) for f in frames if f % args.step == 0] or [int(frames[0])]
