@@ -34,6 +34,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="auto: each camera's SESSION/masks where present, else its clean plate, else the temporal "
         "median; masks: masks only; background: background subtraction only (default auto)",
     )  # fmt: skip
+    parser.add_argument(
+        "--no-landmarks", action="store_true",
+        help="ignore SESSION/keypoints/: fit to the silhouettes alone, as the thesis does",
+    )  # fmt: skip
     parser.add_argument("--seed", type=int, default=0)
 
 
@@ -43,7 +47,7 @@ def config_from_args(args: argparse.Namespace):
     return InitConfig(
         particles=args.particles, layers=args.layers, long_side=args.resolution,
         fit_shape=not args.no_shape, refine_evals=args.refine_evals, refine_restarts=args.refine_restarts,
-        seed=args.seed, silhouettes=args.silhouettes,
+        seed=args.seed, silhouettes=args.silhouettes, landmarks=not args.no_landmarks,
     )  # fmt: skip
 
 

@@ -83,6 +83,8 @@ class InitConfig:
     fit_shape : run the shape stages.
     seed : random seed.
     silhouettes : where the observed silhouettes come from (:data:`SILHOUETTE_SOURCES`).
+    landmarks : use ``SESSION/keypoints/`` where the session has them (the seed, the keypoint term,
+        the fitted offsets); False fits to the silhouettes alone, as the thesis does.
     """
 
     particles: int = 60
@@ -98,6 +100,7 @@ class InitConfig:
     fit_energy: str = "xor"
     seed: int = 0
     silhouettes: str = "auto"
+    landmarks: bool = True
 
     def __post_init__(self) -> None:
         if self.silhouettes not in SILHOUETTE_SOURCES:
@@ -605,6 +608,8 @@ def run_init(
     )
     observer.check_frames([frame])  # its masks, where they are used
     keypoints = load_session_keypoints(session.root, session.cameras, session.n_frames)
+    if not config.landmarks:
+        keypoints = None
     snaps = out / "init"
     made = out if not out.exists() else (snaps if not snaps.exists() else None)
     snaps.mkdir(parents=True, exist_ok=True)
@@ -629,6 +634,7 @@ def run_init(
             "standing_height_m": float(verts[:, 2].max() - verts[:, 2].min()),
             "stages": result.stages,
             "silhouettes": observer.silhouette_report(),
+            "landmarks": keypoints is not None,
         }
         gt = Path(session_path) / "gt" / "subject.json"
         if gt.is_file():
