@@ -222,3 +222,17 @@ def test_keypoint_configs_refuse_a_session_without_landmarks(walk, tmp_path, cap
     assert main(["bench", "track", "--sessions", str(part), "--frames", "4", "--configs", "triangulate"]) == 2
     err = capsys.readouterr().err
     assert "1 frame(s) of 0:4 have no landmarks (first 3)" in err and "--frames 0:4" in err
+
+
+def test_init_without_landmarks_ignores_them(walk, tmp_path):
+    from pipeline.track.init import InitConfig, run_init
+
+    root, _, points = walk
+    s = view_of(root, tmp_path / "s")
+    write_landmarks(s, points, np.random.default_rng(0))
+    small = dict(particles=6, layers=2, shape_particles=4, shape_layers=1, refine_evals=0, fit_shape=False)
+    for landmarks in (False, True):
+        out = tmp_path / f"subject_{landmarks}"
+        summary = run_init(s, out, body="capsule", config=InitConfig(landmarks=landmarks, **small))
+        assert summary["landmarks"] is landmarks
+        assert (out / "keypoint_offsets.npz").is_file() is landmarks  # offsets are fitted to landmarks only

@@ -41,8 +41,16 @@ from pipeline.core.atomic import atomic_write
 from pipeline.core.errors import InputError
 from pipeline.evaluate.metrics import mpjpe
 from pipeline.io.joints_csv import JointPositions, read_joints_csv, write_joints_csv
-from pipeline.observe.keypoints import keypoints_folder, landmark_index, read_camera_keypoints
+from pipeline.io.motion import parse_frame_range
+from pipeline.observe.keypoints import (
+    keypoints_folder,
+    landmark_index,
+    load_session_keypoints,
+    read_camera_keypoints,
+)
 from pipeline.observe.landmark_model import triangulate_ransac
+from pipeline.track.run import open_session
+from pipeline.track.smoothing import lowpass
 
 # evaluation joint -> (the landmarks whose mean is its centre, why). Our joints are the heads of the
 # cmu_mb rig's bones (DESIGN.md 4); MediaPipe's landmarks are surface and bony points, so some of
@@ -159,8 +167,6 @@ class Triangulated:
 
 def triangulate_frames(session, frames: range, config: TriangulationConfig | None = None) -> Triangulated:
     """Steps 1-4 of the module docstring on an open :class:`pipeline.io.session.Session`."""
-    from pipeline.observe.keypoints import load_session_keypoints
-
     config = config or TriangulationConfig()
     check_keypoints(session.root, session.cameras, frames, "the triangulation baseline")
     kp = load_session_keypoints(session.root, session.cameras, session.n_frames)
@@ -173,8 +179,6 @@ def triangulate_frames(session, frames: range, config: TriangulationConfig | Non
     missing = ~np.isfinite(raw).all(-1)
     joints = fill_gaps(raw)
     if config.lowpass_hz is not None and len(frames) > 1:
-        from pipeline.track.smoothing import lowpass
-
         fps = float(session.fps or 30.0)
         ok = np.isfinite(joints).all(axis=(0, 2))
         joints[:, ok] = lowpass(joints[:, ok], fps, min(config.lowpass_hz, 0.45 * fps))
@@ -191,9 +195,6 @@ def run_baseline(
     """Triangulate a session's frame range, write ``out/joints.csv`` and ``out/report.json`` and
     return the report: missing joints (frames with any, per joint) and, with ground truth, the MPJPE
     summary under ``evaluation`` (as ``mocap track``'s report; None when a joint was never seen)."""
-    from pipeline.io.motion import parse_frame_range
-    from pipeline.track.run import open_session
-
     config = config or TriangulationConfig()
     session = open_session(session_path)
     start, stop = parse_frame_range(frames, session.n_frames)
