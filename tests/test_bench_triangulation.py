@@ -236,3 +236,23 @@ def test_init_without_landmarks_ignores_them(walk, tmp_path):
         summary = run_init(s, out, body="capsule", config=InitConfig(landmarks=landmarks, **small))
         assert summary["landmarks"] is landmarks
         assert (out / "keypoint_offsets.npz").is_file() is landmarks  # offsets are fitted to landmarks only
+
+
+def test_bench_track_gives_each_config_its_evidence(walk, tmp_path):
+    # a session with masks (here its true ones) and landmarks: the keypoint configuration tracks on
+    # the masks and uses the landmarks, the thesis' one on background subtraction without them
+    root, _, points = walk
+    s = view_of(root, tmp_path / "s")
+    (s / "masks").symlink_to(root / "gt" / "masks")
+    write_landmarks(s, points, np.random.default_rng(0))
+    out = tmp_path / "r.json"
+    args = ["bench", "track", "--json", str(out), "--sessions", str(s), "--frames", "3", "--from-truth",
+            "--particles", "20", "--layers", "2", "--resolution", "200", "--work", str(tmp_path / "w"),
+            "--configs", "cmaes_silhouette_keypoints", "cmaes_silhouette"]  # fmt: skip
+    assert main(args) == 0
+    recs = {r["config"]: r["per_session"][0] for r in json.loads(out.read_text())["configs"]}
+    kp, thesis = recs["cmaes_silhouette_keypoints"], recs["cmaes_silhouette"]
+    assert (kp["silhouettes"], kp["landmarks"]) == ("masks", True)
+    assert (thesis["silhouettes"], thesis["landmarks"]) == ("plate", False)
+    for r in (kp, thesis):
+        assert len(r["per_frame_mm"]) == 3 and np.mean(r["per_frame_mm"]) == pytest.approx(r["mpjpe_mean_mm"])

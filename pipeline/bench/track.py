@@ -174,6 +174,17 @@ def _sources(report: dict) -> str:
     return ",".join(f"{c}={row['source']}" for c, row in cams.items())
 
 
+def _per_frame_mm(joints_csv: Path, session: Path) -> list[float]:
+    """The per-frame MPJPE series of a run's ``joints.csv`` (``report.json`` keeps the summary only)."""
+    from pipeline.evaluate.metrics import mpjpe
+    from pipeline.io.joints_csv import read_joints_csv
+
+    pred, gt = read_joints_csv(joints_csv), read_joints_csv(session / "gt" / "joints.csv")
+    return mpjpe(
+        pred.positions, pred.frames, pred.names, gt.positions, gt.frames, gt.names
+    ).per_frame_mm.tolist()
+
+
 def _summary(name: str, per_session: list[dict], args: argparse.Namespace) -> dict:
     import numpy as np
 
@@ -254,13 +265,15 @@ def run(args: argparse.Namespace) -> dict:
                 rep = track_session(session, subject, out, cfg, frames=frames)
                 ev, tot = rep.get("evaluation") or {}, rep["totals"]
                 seconds = tot["seconds_per_frame"]
+                ev["per_frame_mm"] = _per_frame_mm(out / "joints.csv", session) if ev else None
                 row = {"silhouettes": _sources(rep), "landmarks": "keypoints" in rep and uses_landmarks(name),
                        "reinitialised_frames": rep.get("keypoints", {}).get("reinitialised_frames", []),
                        "evals_per_frame": tot["evaluations"] // max(tot["frames"], 1),
                        "subject": str(subject)}  # fmt: skip
             row = {"session": session.name, "path": str(session), "s_per_frame": seconds,
                    **{k: ev.get(k) for k in ("mpjpe_mean_mm", "mpjpe_std_mm", "mpjpe_max_mm")},
-                   "per_joint_mean_mm": ev.get("per_joint_mean_mm"), **row}  # fmt: skip
+                   "per_joint_mean_mm": ev.get("per_joint_mean_mm"), "per_frame_mm": ev.get("per_frame_mm"),
+                   **row}  # fmt: skip
             per_session.append(row)
             print(_row(name, row))
         records.append(_summary(name, per_session, args))
