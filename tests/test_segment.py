@@ -142,6 +142,63 @@ def test_a_view_on_another_person_is_dropped(walk, tmp_path):
     assert np.isfinite(pts[MODEL_INDICES]).all()
 
 
+class LockedDetector:
+    """Knows each frame by its image; until ``reset()`` it follows a wrong pose (its landmarks 40 px
+    aside), as MediaPipe's video mode does after a bad first detection."""
+
+    def __init__(self, images, landmarks, masks, locked):
+        self.images, self.landmarks, self.masks, self.locked = images, landmarks, masks, locked
+        self.resets = 0
+
+    def detect(self, rgb):
+        k = next(i for i, im in enumerate(self.images) if np.array_equal(im, rgb))
+        xy = np.full((N_LANDMARKS, 2), np.nan, np.float32)
+        xy[MODEL_INDICES] = self.landmarks[k] + (40.0 if self.locked else 0.0)
+        vis = np.where(np.isfinite(xy[:, 0]), 0.9, 0.0).astype(np.float32)
+        return Detection(xy, vis, self.masks[k].astype(np.float32))
+
+    def reset(self):
+        self.locked = False
+        self.resets += 1
+
+    def close(self):
+        pass
+
+
+def test_a_view_locked_on_a_wrong_pose_is_detected_again(walk, tmp_path):
+    root = tmp_path / "s"
+    root.mkdir()
+    (root / "calibration.toml").write_bytes((walk / "calibration.toml").read_bytes())
+    session = Session.open(walk)
+    for c in session.names:
+        (root / c).symlink_to(walk / c)
+    s2 = Session.open(root)
+    body = load_body(walk / "gt" / "subject")
+    pts = model_points(
+        np.load(walk / "gt" / "poses.npz")["poses"], body.skeleton, default_offsets(body.skeleton)
+    )
+    made = []
+
+    def make():
+        c = len(made)
+        cam = s2.cameras[c]
+        masks = [
+            cv2.imread(str(walk / "gt" / "masks" / cam.name / f"{f:06d}.png"), 0) > 127 for f in range(3)
+        ]
+        images = [s2.frame(c, f) for f in range(3)]
+        made.append(LockedDetector(images, cam.project(pts), masks, locked=c == 2))
+        return made[-1]
+
+    out = segment_session(s2, range(0, 3), detector_factory=make)
+    # camera 2 disagreed at frame 0, was reset and looked again: kept, nothing dropped
+    assert out["redetected"] == {"cam_0": 0, "cam_1": 0, "cam_2": 1, "cam_3": 0}
+    assert not any(out["dropped"].values()) and [d.resets for d in made] == [0, 0, 1, 0]
+    kp = load_session_keypoints(root, s2.cameras, s2.n_frames)
+    truth = s2.cameras[2].project(pts[:3])
+    np.testing.assert_allclose(kp.xy[2, :3][:, MODEL_INDICES], truth, atol=1e-3)
+    assert (cv2.imread(str(mask_path(root, "cam_2", 0)), 0) > 127).any()  # its own mask, not a held one
+
+
 def test_a_video_that_fails_midway_leaves_whole_files(walk, tmp_path):
     root = video_session(walk, tmp_path, truncate=True)
     session = Session.open(root)

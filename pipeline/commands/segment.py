@@ -34,10 +34,12 @@ def run(args: argparse.Namespace) -> int:
             progress=ProgressBar("segment", unit="frames"),
         )
     dropped = ", ".join(f"{k} {v}" for k, v in summary["dropped"].items() if v) or "none"
+    again = ", ".join(f"{k} {v}" for k, v in summary["redetected"].items() if v) or "none"
     per = summary.get("seconds_per_image")
     print(
         f"segmented {summary['frames']} frames ({summary['skipped']} already done) -> {args.session}/masks, "
-        f"{args.session}/keypoints; views dropped (another person): {dropped}"
+        f"{args.session}/keypoints; views detected again (disagreeing with the others): {again}; "
+        f"views dropped (another person or pose): {dropped}"
         + (f"; {per:.3f} s per image" if per is not None else "")
     )
     return 0

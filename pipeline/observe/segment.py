@@ -13,7 +13,11 @@ Frames are processed in order, all cameras of a frame together, one detector per
 tracks the person from frame to frame in its video mode). After each frame the landmarks of the
 views are triangulated by RANSAC (:func:`~pipeline.observe.landmark_model.triangulate_ransac`);
 a view whose landmarks are mostly outliers followed someone else (the Pose2Sim demo's cam01 has a
-second person) and is dropped for that frame (NaN landmarks, the previous mask held). Each file
+second person) or locked onto a wrong pose (in video mode the detector starts each frame from the
+previous one's landmarks, so a bad first detection can hold for the whole clip: a Cycles jumps
+session's cam_2 stayed 30-50 px off for 40 frames at 640x480). That view's detector is reset and the
+frame detected again; if the new landmarks agree with the other views they are kept (counted as
+``redetected``), else the view is dropped for that frame (NaN landmarks, the previous mask held). Each file
 is written atomically (temporary file, then rename): a crash or a video that fails mid-way leaves
 whole files only, and the keypoint files hold exactly the frames done, so a second run resumes
 (frames already in the keypoint files are skipped).
@@ -75,6 +79,10 @@ class Detector(Protocol):
 
     def close(self) -> None: ...
 
+    # optional: ``reset()`` forgets the frames before, so that the next :meth:`detect` finds the
+    # person afresh instead of following the previous frame's (segment_session calls it on a view
+    # whose landmarks disagree with the other views')
+
 
 class MediaPipeDetector:
     """MediaPipe BlazePose (``model_complexity`` 1, segmentation on) in video mode, one per camera."""
@@ -99,6 +107,10 @@ class MediaPipeDetector:
         if mask is None:
             mask = np.zeros((h, w), np.float32)
         return Detection(xy, vis, np.asarray(mask, dtype=np.float32))
+
+    def reset(self) -> None:
+        """Forget the tracked person: the next image runs the person detector again."""
+        self._pose.reset()
 
     def close(self) -> None:
         self._pose.close()
@@ -162,6 +174,16 @@ def _existing(path: Path, cam, start: int, stop: int) -> _CameraRows:
     return rows
 
 
+def _stack(found: list[Detection | None], n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(C, 33, 2) pixels and (C, 33) visibility of the views' detections (NaN / 0 where none)."""
+    xy = np.full((n, N_LANDMARKS, 2), np.nan, np.float32)
+    vis = np.zeros((n, N_LANDMARKS), np.float32)
+    for c, d in enumerate(found):
+        if d is not None:
+            xy[c], vis[c] = d.xy, d.visibility
+    return xy, vis
+
+
 def segment_session(
     session: Session,
     frames: range,
@@ -181,7 +203,8 @@ def segment_session(
     done = set.intersection(*(set(r.frames) for r in rows)) if rows else set()
     todo = [f for f in frames if f not in done]
     summary = {"frames": len(todo), "skipped": len(frames) - len(todo),
-               "dropped": {c.name: 0 for c in cams}, "no_person": {c.name: 0 for c in cams}}  # fmt: skip
+               "dropped": {c.name: 0 for c in cams}, "no_person": {c.name: 0 for c in cams},
+               "redetected": {c.name: 0 for c in cams}}  # fmt: skip
     if not todo:
         log.info("all %d frames already segmented", len(frames))
         return summary
@@ -194,19 +217,35 @@ def segment_session(
 
     try:
         for i, f in enumerate(todo):
-            found = []
+            found, rgbs = [], []
             for c in range(len(cams)):
-                rgb = session.frame(c, f)
+                rgbs.append(session.frame(c, f))
                 t0 = time.perf_counter()
-                found.append(detectors[c].detect(rgb))
+                found.append(detectors[c].detect(rgbs[c]))
                 seconds += time.perf_counter() - t0
                 images += 1
-            xy = np.full((len(cams), N_LANDMARKS, 2), np.nan, np.float32)
-            vis = np.zeros((len(cams), N_LANDMARKS), np.float32)
-            for c, d in enumerate(found):
-                if d is not None:
-                    xy[c], vis[c] = d.xy, d.visibility
+            xy, vis = _stack(found, len(cams))
             _, inliers, _ = triangulate_ransac(cams, xy, vis)
+            bad = inconsistent_views(inliers, vis)
+            for c in np.flatnonzero(bad):
+                # In video mode a detector tracks its person from the previous frame's landmarks, so a
+                # wrong start (a collapsed pose, another person) can hold for many frames. Start it
+                # afresh (a new detection) and look at this frame again; keep that if it agrees.
+                reset = getattr(detectors[c], "reset", None)
+                if reset is None:
+                    continue
+                reset()
+                t0 = time.perf_counter()
+                again = detectors[c].detect(rgbs[c])
+                seconds += time.perf_counter() - t0
+                trial = found[:c] + [again] + found[c + 1 :]
+                txy, tvis = _stack(trial, len(cams))
+                _, tin, _ = triangulate_ransac(cams, txy, tvis)
+                if again is not None and not inconsistent_views(tin, tvis)[c]:
+                    found, xy, vis, inliers = trial, txy, tvis, tin
+                    summary["redetected"][cams[c].name] += 1
+                else:
+                    reset()  # the next frame starts afresh too
             bad = inconsistent_views(inliers, vis)
             for c, cam in enumerate(cams):
                 d = found[c]
