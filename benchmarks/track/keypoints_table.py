@@ -40,7 +40,8 @@ def main() -> None:
             ratio = ""
             if name != BASELINE and s in base:
                 ratio = f"; x{r['mpjpe_mean_mm'] / base[s]['mpjpe_mean_mm']:.2f}"
-            cells.append(f"{r['mpjpe_mean_mm']:.1f} +- {r['mpjpe_std_mm']:.1f} ({r['mpjpe_max_mm']:.1f}{ratio})")
+            mean, std, top = r["mpjpe_mean_mm"], r["mpjpe_std_mm"], r["mpjpe_max_mm"]
+            cells.append(f"{mean:.1f} +- {std:.1f} ({top:.1f}{ratio})")
             means.append(r["mpjpe_mean_mm"])
             if r.get("per_frame_mm"):
                 over += int(np.sum(np.asarray(r["per_frame_mm"]) > 60.0))
