@@ -15,8 +15,12 @@ views are triangulated by RANSAC (:func:`~pipeline.observe.landmark_model.triang
 A view whose landmarks agree with the others once the person's left and right are swapped (the
 detector took a back view for a front view: the demo's cam02 for 20 frames) is relabelled
 (:func:`~pipeline.observe.landmark_model.relabel_mirrored`); its mask is the right person's and is
-kept. A view whose landmarks are still mostly outliers followed someone else (the Pose2Sim demo's
-cam01 has a second person) and is dropped for that frame (NaN landmarks, the previous mask held). Each file
+kept. A view whose landmarks are still mostly outliers followed someone else (the Pose2Sim demo's cam01 has a
+second person) or locked onto a wrong pose (in video mode the detector starts each frame from the
+previous one's landmarks, so a bad first detection can hold for the whole clip: a Cycles jumps
+session's cam_2 stayed 30-50 px off for 40 frames at 640x480). That view's detector is reset and the
+frame detected again; if the new landmarks agree with the other views they are kept (counted as
+``redetected``), else the view is dropped for that frame (NaN landmarks, the previous mask held). Each file
 is written atomically (temporary file, then rename): a crash or a video that fails mid-way leaves
 whole files only, and the keypoint files hold exactly the frames done, so a second run resumes
 (frames already in the keypoint files are skipped).
@@ -78,6 +82,10 @@ class Detector(Protocol):
 
     def close(self) -> None: ...
 
+    # optional: ``reset()`` forgets the frames before, so that the next :meth:`detect` finds the
+    # person afresh instead of following the previous frame's (segment_session calls it on a view
+    # whose landmarks disagree with the other views')
+
 
 class MediaPipeDetector:
     """MediaPipe BlazePose (``model_complexity`` 1, segmentation on) in video mode, one per camera."""
@@ -102,6 +110,10 @@ class MediaPipeDetector:
         if mask is None:
             mask = np.zeros((h, w), np.float32)
         return Detection(xy, vis, np.asarray(mask, dtype=np.float32))
+
+    def reset(self) -> None:
+        """Forget the tracked person: the next image runs the person detector again."""
+        self._pose.reset()
 
     def close(self) -> None:
         self._pose.close()
@@ -165,6 +177,16 @@ def _existing(path: Path, cam, start: int, stop: int) -> _CameraRows:
     return rows
 
 
+def _stack(found: list[Detection | None], n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(C, 33, 2) pixels and (C, 33) visibility of the views' detections (NaN / 0 where none)."""
+    xy = np.full((n, N_LANDMARKS, 2), np.nan, np.float32)
+    vis = np.zeros((n, N_LANDMARKS), np.float32)
+    for c, d in enumerate(found):
+        if d is not None:
+            xy[c], vis[c] = d.xy, d.visibility
+    return xy, vis
+
+
 def segment_session(
     session: Session,
     frames: range,
@@ -183,8 +205,10 @@ def segment_session(
     rows = [_existing(p, c, frames.start, frames.stop) for p, c in zip(kp_paths, cams, strict=True)]
     done = set.intersection(*(set(r.frames) for r in rows)) if rows else set()
     todo = [f for f in frames if f not in done]
-    summary = {"frames": len(todo), "skipped": len(frames) - len(todo), "dropped": {c.name: 0 for c in cams},
-               "relabelled": {c.name: 0 for c in cams}, "no_person": {c.name: 0 for c in cams}}  # fmt: skip
+    summary = {"frames": len(todo), "skipped": len(frames) - len(todo),
+               "dropped": {c.name: 0 for c in cams}, "no_person": {c.name: 0 for c in cams},
+               "redetected": {c.name: 0 for c in cams},
+               "relabelled": {c.name: 0 for c in cams}}  # fmt: skip
     if not todo:
         log.info("all %d frames already segmented", len(frames))
         return summary
@@ -197,20 +221,36 @@ def segment_session(
 
     try:
         for i, f in enumerate(todo):
-            found = []
+            found, rgbs = [], []
             for c in range(len(cams)):
-                rgb = session.frame(c, f)
+                rgbs.append(session.frame(c, f))
                 t0 = time.perf_counter()
-                found.append(detectors[c].detect(rgb))
+                found.append(detectors[c].detect(rgbs[c]))
                 seconds += time.perf_counter() - t0
                 images += 1
-            xy = np.full((len(cams), N_LANDMARKS, 2), np.nan, np.float32)
-            vis = np.zeros((len(cams), N_LANDMARKS), np.float32)
-            for c, d in enumerate(found):
-                if d is not None:
-                    xy[c], vis[c] = d.xy, d.visibility
+            xy, vis = _stack(found, len(cams))
             xy, vis, mirrored = relabel_mirrored(cams, xy, vis)  # left and right swapped in a view
             _, inliers, _ = triangulate_ransac(cams, xy, vis)
+            bad = inconsistent_views(inliers, vis)
+            for c in np.flatnonzero(bad):
+                # In video mode a detector tracks its person from the previous frame's landmarks, so a
+                # wrong start (a collapsed pose, another person) can hold for many frames. Start it
+                # afresh (a new detection) and look at this frame again; keep that if it agrees.
+                reset = getattr(detectors[c], "reset", None)
+                if reset is None:
+                    continue
+                reset()
+                t0 = time.perf_counter()
+                again = detectors[c].detect(rgbs[c])
+                seconds += time.perf_counter() - t0
+                trial = found[:c] + [again] + found[c + 1 :]
+                txy, tvis, tmirrored = relabel_mirrored(cams, *_stack(trial, len(cams)))
+                _, tin, _ = triangulate_ransac(cams, txy, tvis)
+                if again is not None and not inconsistent_views(tin, tvis)[c]:
+                    found, xy, vis, inliers, mirrored = trial, txy, tvis, tin, tmirrored
+                    summary["redetected"][cams[c].name] += 1
+                else:
+                    reset()  # the next frame starts afresh too
             bad = inconsistent_views(inliers, vis)
             for c, cam in enumerate(cams):
                 d = found[c]
