@@ -380,6 +380,7 @@ def _performers(raw_all, takes, output: Path, base: Path, path: Path, text: str)
             session = next(t.session for t in own if t.name == take)
             try:
                 init_command.config_from_args(spec.init_args(session))
+                init_command.anchor_from_args(spec.init_args(session))
             except InputError as exc:
                 raise InputError(f"performer {name!r}: {exc}", path=path) from None
         out[name] = spec

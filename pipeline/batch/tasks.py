@@ -54,7 +54,7 @@ def init_performer(spec: PerformerSpec, session: str, cpus: int = 1) -> dict:
         return {"subject": str(spec.subject), "node": None, "seconds": 0.0}
     try:
         _prepare(cpus)
-        from pipeline.commands.init import config_from_args
+        from pipeline.commands.init import anchor_from_args, config_from_args
         from pipeline.track.init import run_init
 
         args = spec.init_args(Path(session))
@@ -68,6 +68,7 @@ def init_performer(spec: PerformerSpec, session: str, cpus: int = 1) -> dict:
             config=config_from_args(args),
             shape_space=args.shape_space,
             calibration=args.calibration,
+            anchor=anchor_from_args(args),
         )
     except EXPECTED as exc:
         return {"error": f"init of performer {spec.name}: {one_line(exc)}", "node": _node_id()}

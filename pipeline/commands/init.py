@@ -34,6 +34,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="auto: each camera's SESSION/masks where present, else its clean plate, else the temporal "
         "median; masks: masks only; background: background subtraction only (default auto)",
     )  # fmt: skip
+    parser.add_argument(
+        "--anchor", default="auto",
+        help="the frame tracking starts from: auto = the lowest-energy frame on the ground among "
+        "candidates spread over the take (the pose refitted there, the body held); frame = the fitted "
+        "--frame; or a frame number (default auto)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--anchor-candidates", type=int, default=8, help="frames --anchor auto tries (default 8)"
+    )
+    parser.add_argument(
+        "--anchor-frames", default=":", help="A:B frames --anchor auto chooses among (default all)"
+    )
     parser.add_argument("--seed", type=int, default=0)
 
 
@@ -47,19 +59,30 @@ def config_from_args(args: argparse.Namespace):
     )  # fmt: skip
 
 
+def anchor_from_args(args: argparse.Namespace):
+    from pipeline.track.anchor import parse_anchor
+
+    return parse_anchor(args.anchor, candidates=args.anchor_candidates, span=args.anchor_frames)
+
+
 def run(args: argparse.Namespace) -> int:
     from pipeline.core.progress import ProgressBar
     from pipeline.track.init import run_init
 
     config = config_from_args(args)
+    anchor = anchor_from_args(args)
     summary = run_init(
         args.session, args.out, frame=args.frame, body=args.body, config=config,
         shape_space=args.shape_space, calibration=args.calibration,
-        progress=ProgressBar("init", unit="stages"),
+        progress=ProgressBar("init", unit="stages"), anchor=anchor,
+        anchor_progress=ProgressBar("anchor", unit="frames"),
     )  # fmt: skip
     line = f"subject -> {args.out}: standing height {summary['standing_height_m']:.3f} m"
     if "true_height_m" in summary:
         line += f" (true {summary['true_height_m']:.3f} m)"
     print(line)
+    if "anchor" in summary:
+        a = summary["anchor"]
+        print(f"anchor frame {a['anchor_frame']} of {len(a['candidates'])} candidates: tracking starts there")
     print(f"stage images -> {args.out}/init/")
     return 0

@@ -7,6 +7,7 @@ from pathlib import Path
 
 from pipeline.observe import SILHOUETTE_SOURCES
 from pipeline.optimise import METHODS, TRACKER_METHODS
+from pipeline.track import DIRECTIONS, SMOOTHING
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -57,6 +58,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "median; masks: masks only; background: background subtraction only (default auto)",
     )  # fmt: skip
     parser.add_argument("--frames", default=":", help="A:B frame range, 0-based, B exclusive (default all)")
+    parser.add_argument(
+        "--direction", choices=DIRECTIONS, default="auto",
+        help="forward: from the first frame; both: forwards and backwards from the subject's anchor frame "
+        "(mocap init --anchor); auto: both when the anchor is inside --frames after its first (default auto)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--smooth", choices=SMOOTHING, default="rts",
+        help="rts: smooth the tracked poses, each frame weighted by its particle spread; none (default rts)",
+    )  # fmt: skip
     parser.add_argument("--calibration", type=Path, help="calibration file if not SESSION/calibration.toml")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.npz")
@@ -97,6 +107,8 @@ def track_from_args(args: argparse.Namespace, progress=None, *, resume: bool | N
         overlay=args.overlay,
         calibration=args.calibration,
         progress=progress,
+        direction=args.direction,
+        smooth=args.smooth,
     )
 
 
@@ -105,7 +117,10 @@ def run(args: argparse.Namespace) -> int:
 
     report = track_from_args(args, ProgressBar("track", unit="frames"))
     t = report["totals"]
-    print(f"tracked {t['frames']} frames, {t['seconds_per_frame']:.2f} s per frame -> {args.out}/motion.bvh")
+    how = f"both ways from frame {report['anchor_frame']}" if report["direction"] == "both" else "forwards"
+    how += ", smoothed" if report["smoothing"] == "rts" else ""
+    spf = t["seconds_per_frame"]
+    print(f"tracked {t['frames']} frames ({how}), {spf:.2f} s per frame -> {args.out}/motion.bvh")
     kp = report.get("keypoints")
     if kp and kp["median_px"] is not None:
         line = f"keypoints: model landmarks a median {kp['median_px']:.1f} px from the detected ones"
@@ -117,5 +132,9 @@ def run(args: argparse.Namespace) -> int:
     ev = report.get("evaluation")
     if ev:
         mean, std, worst = ev["mpjpe_mean_mm"], ev["mpjpe_std_mm"], ev["mpjpe_max_mm"]
-        print(f"MPJPE {mean:.1f} +- {std:.1f} mm (max {worst:.1f} mm)")
+        line = f"MPJPE {mean:.1f} +- {std:.1f} mm (max {worst:.1f} mm)"
+        raw = report.get("evaluation_unsmoothed")
+        if raw:
+            line += f"; before smoothing {raw['mpjpe_mean_mm']:.1f} mm (max {raw['mpjpe_max_mm']:.1f} mm)"
+        print(line)
     return 0

@@ -12,5 +12,16 @@
 - :mod:`~pipeline.track.leg_ik`: analytic two-bone IK of the legs.
 - :mod:`~pipeline.track.smoothing`: zero-phase Butterworth low-pass of a motion's curves.
 - :mod:`~pipeline.track.cleanup`: ``mocap clean``: low-pass, then feet pinned by IK.
+- :mod:`~pipeline.track.anchor`: the anchor frame tracking starts from (``mocap init --anchor``) and the
+  direction a range is tracked in (issue 16, item 4).
+- :mod:`~pipeline.track.bidirectional`, :mod:`~pipeline.track.rts_smoother`: forwards and backwards from
+  the anchor; the spread-weighted two-pass smoother of the tracked poses.
 - :mod:`~pipeline.track.run`: ``track_session``, the whole of ``mocap track`` as one function.
+
+``DIRECTIONS`` and ``SMOOTHING`` are the one tables of ``mocap track --direction`` / ``--smooth`` (CLI,
+tracker, batch manifest).
 """
+
+DIRECTIONS = ("auto", "forward", "both")  # pipeline.track.anchor.plan_direction
+SMOOTHING = ("rts", "none")  # rts: pipeline.track.rts_smoother through bidirectional.smooth_record
+

@@ -2,14 +2,14 @@
 
 A track that starts at frame 0 inherits frame 0's initialisation, and one that loses the performer in a
 turn or a jump carries the loss to the end. Starting instead from the frame whose initialisation is
-most trustworthy (``anchor``: e.g. the one with the lowest init energy, on the ground), the tracker runs
-forwards to the last frame and backwards to the first, both from the body's ``initial_pose`` (which
-must be the anchor's pose), each with its own carried particles and covariance; the two halves meet
-at the anchor, tracked once (by the forward pass). :func:`smooth_record` then runs the two-pass
-smoother of :mod:`pipeline.track.rts_smoother` over the stitched trajectory, weighted by each frame's
-particle spread.
-
-Choosing the anchor (running the initialisation on several frames) is the caller's part.
+most trustworthy (``anchor``: the one with the lowest init energy, on the ground,
+:mod:`pipeline.track.anchor`), the tracker runs forwards to the last frame and backwards to the first,
+both from the body's ``initial_pose`` (which must be the anchor's pose); the backward pass starts from
+the tracking state the anchor frame left, so the anchor is tracked once
+(:meth:`pipeline.track.tracker.Tracker.run` with ``anchor``, which also checkpoints and resumes the
+two passes). :func:`smooth_record` then runs the two-pass smoother of
+:mod:`pipeline.track.rts_smoother` over the stitched trajectory, weighted by each frame's particle
+spread (``mocap track --smooth rts``).
 """
 
 from __future__ import annotations
@@ -20,7 +20,6 @@ from dataclasses import replace
 import numpy as np
 
 from pipeline.body.skeleton import BodySkeleton
-from pipeline.core.errors import InputError
 from pipeline.core.progress import Progress
 from pipeline.track.rts_smoother import rts_smooth
 from pipeline.track.tracker import Tracker, TrackRecord
@@ -37,29 +36,7 @@ def track_both_ways(
     frames : the frames to track (any order; sorted here, no duplicates).
     anchor : one of ``frames``.
     """
-    order = sorted({int(f) for f in frames})
-    if int(anchor) not in order:
-        raise InputError(f"anchor frame {anchor} is not among the frames to track", field="anchor")
-    forward = tracker.run([f for f in order if f >= anchor], progress=progress)
-    before = [f for f in reversed(order) if f < anchor]
-    if not before:
-        return forward
-    backward = tracker.run([anchor, *before], progress=progress)  # from the anchor, back in time
-    out = TrackRecord()
-    rows = [(backward, i) for i in range(len(backward.frames) - 1, 0, -1)]  # drop its anchor frame
-    rows += [(forward, i) for i in range(len(forward.frames))]
-    for rec, i in rows:
-        out.frames.append(rec.frames[i])
-        out.poses.append(rec.poses[i])
-        out.best.append(rec.best[i])
-        out.spread.append(rec.spread[i])
-        out.energy.append(rec.energy[i])
-        out.evals.append(rec.evals[i])
-        out.seconds.append(rec.seconds[i])
-    # the backward pass tracked the anchor a second time; its cost is part of the run
-    out.evals[len(before)] += backward.evals[0]
-    out.seconds[len(before)] += backward.seconds[0]
-    return out
+    return tracker.run(sorted({int(f) for f in frames}), anchor=anchor, progress=progress)
 
 
 def smooth_record(record: TrackRecord, skeleton: BodySkeleton, **options: object) -> TrackRecord:

@@ -58,6 +58,7 @@ from pipeline.observe.likelihood import LIKELIHOODS, Likelihood, WeightedSum, ma
 from pipeline.observe.observations import FrameObservations, ObservationConfig, Observer
 from pipeline.optimise import CMAES, Bounds, CMAAnnealing
 from pipeline.render.scene import Scene, project_vertices
+from pipeline.track.anchor import AnchorConfig, FixedShape, plan_candidates, select_anchor, write_anchor
 from pipeline.track.keypoint_seed import frame_landmarks, seed_pose
 from pipeline.track.needle_init import fit_needle_subject
 from pipeline.track.overlay import contour_overlay, model_silhouettes, write_png
@@ -580,8 +581,11 @@ def run_init(
     shape_space: str | os.PathLike | None = None,
     calibration: str | os.PathLike | None = None,
     progress: Progress | None = None,
+    anchor: AnchorConfig | None = None,
+    anchor_progress: Progress | None = None,
 ) -> dict:
-    """``mocap init``: fit and write a SUBJECT folder; returns a summary."""
+    """``mocap init``: fit and write a SUBJECT folder; returns a summary. ``anchor``: choose the frame
+    tracking starts from (pipeline/track/anchor.py; ``None``: the fitted frame)."""
     import json
 
     from pipeline.track.run import open_session
@@ -604,6 +608,10 @@ def run_init(
         session, ObservationConfig(long_side=config.long_side, silhouettes=config.silhouettes)
     )
     observer.check_frames([frame])  # its masks, where they are used
+    anchor_frames = plan_candidates(observer, anchor, frame) if anchor is not None else []
+    if anchor_frames:
+        session.check_frames(min(anchor_frames), max(anchor_frames) + 1)
+        observer.check_frames(anchor_frames)
     keypoints = load_session_keypoints(session.root, session.cameras, session.n_frames)
     snaps = out / "init"
     made = out if not out.exists() else (snaps if not snaps.exists() else None)
@@ -630,6 +638,16 @@ def run_init(
             "stages": result.stages,
             "silhouettes": observer.silhouette_report(),
         }
+        choice = None
+        if anchor is not None:
+
+            def fit(f: int, cfg: InitConfig) -> np.ndarray:  # the pose stages alone, the body held
+                return initialise(observer, f, FixedShape(result.body), cfg, keypoints=keypoints).pose
+
+            choice = select_anchor(observer, result.body, frame, result.pose, anchor, fit, config,
+                                   anchor_frames, progress=anchor_progress)  # fmt: skip
+            summary["anchor"] = choice.summary()
+        write_anchor(out, choice, frame, result.pose, session_path)
         gt = Path(session_path) / "gt" / "subject.json"
         if gt.is_file():
             truth = json.loads(gt.read_text(encoding="utf-8"))

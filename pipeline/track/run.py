@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import logging
 import os
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -18,8 +19,11 @@ from pipeline.io.session import Session
 from pipeline.observe.keypoints import load_session_keypoints
 from pipeline.observe.landmark_model import load_offsets
 from pipeline.observe.observations import ObservationConfig, Observer
+from pipeline.track import SMOOTHING
+from pipeline.track.anchor import Plan, plan_direction, read_start_poses
+from pipeline.track.bidirectional import smooth_record
 from pipeline.track.outputs import write_outputs
-from pipeline.track.tracker import TrackConfig, Tracker
+from pipeline.track.tracker import TrackConfig, Tracker, TrackRecord
 
 log = logging.getLogger(__name__)
 
@@ -40,8 +44,15 @@ def track_session(
     overlay: bool = False,
     calibration: str | os.PathLike | None = None,
     progress: Progress | None = None,
+    direction: str = "auto",
+    smooth: str = "rts",
 ) -> dict:
     """Track a session and write the outputs of DESIGN.md section 7 into ``out``.
+
+    ``direction`` (pipeline/track/anchor.py, ``plan_direction``): ``forward`` from the range's first
+    frame, ``both`` ways from the subject's anchor frame, or ``auto`` (both when the anchor lies inside
+    the range after its first frame). ``smooth``: ``rts`` runs the spread-weighted two-pass smoother
+    over the tracked poses (pipeline/track/rts_smoother.py) before the outputs, ``none`` does not.
 
     Everything that can be refused is checked before any tracking, and ``out`` is created only after:
     the output path, the session (calibration against the images: camera count, sizes, units; every
@@ -55,6 +66,8 @@ def track_session(
     includes the MPJPE summary.
     """
     config = config or TrackConfig()
+    if smooth not in SMOOTHING:
+        raise InputError(f"must be one of {', '.join(SMOOTHING)}, not {smooth!r}", field="--smooth")
     out = Path(out)
     check_output_path(out, "--out")
     if out.exists() and not out.is_dir():
@@ -64,6 +77,9 @@ def track_session(
         raise InputError("the session has no frames", path=session_path)
     body = load_body(subject)
     start, stop = parse_frame_range(frames, session.n_frames)
+    plan = plan_direction(direction, read_start_poses(subject, body.initial_pose), session_path, start, stop)
+    if plan.start_pose is not None:
+        body = replace(body, initial_pose=plan.start_pose)
     gt = None
     if session.gt_path is not None:
         from pipeline.io.joints_csv import read_joints_csv
@@ -79,7 +95,7 @@ def track_session(
     with locked_folder(out):
         span = (start, stop)
         return _track(session_path, session, observer, keypoints, body, subject, out, config, gt, span,
-                      resume, overlay, progress)  # fmt: skip
+                      resume, overlay, progress, plan, smooth)  # fmt: skip
 
 
 def check_in_view(body, session: Session) -> None:
@@ -103,7 +119,7 @@ def check_in_view(body, session: Session) -> None:
 
 
 def _track(session_path, session, observer, keypoints, body, subject, out, config, gt, span, resume, overlay,
-           progress) -> dict:  # fmt: skip
+           progress, plan: Plan, smooth: str) -> dict:  # fmt: skip
     """The tracking itself, once every check passed and ``out`` is locked."""
     start, stop = span
     checkpoint = out / "checkpoint.npz"
@@ -118,8 +134,12 @@ def _track(session_path, session, observer, keypoints, body, subject, out, confi
         log.info("model colours from %s", Path(subject) / "texture.png")
     tracker = Tracker(observer, body, config, fps=session.fps, model_colours=model_colours,
                       keypoints=keypoints, offsets=load_offsets(subject, body.skeleton))
-    record = tracker.run(range(start, stop), checkpoint=checkpoint, resume=resume, progress=progress)
-    extra: dict = {"session": str(session_path), "subject": str(subject)}
+    tracked = tracker.run(range(start, stop), checkpoint=checkpoint, resume=resume, progress=progress,
+                          anchor=plan.anchor)  # fmt: skip
+    smoothed = smooth == "rts" and len(tracked.frames) >= 3
+    record = smooth_record(tracked, body.skeleton) if smoothed else tracked
+    extra: dict = {"session": str(session_path), "subject": str(subject), "direction": plan.direction,
+                   "anchor_frame": plan.anchor, "smoothing": "rts" if smoothed else "none"}  # fmt: skip
     if keypoints is not None:
         arr = record.arrays(body.skeleton.n_dofs)
         err = np.concatenate([tracker.keypoint_errors(p[None], int(f))[0].ravel()
@@ -133,18 +153,26 @@ def _track(session_path, session, observer, keypoints, body, subject, out, confi
         }
     error_mm = None
     if gt is not None:
-        from pipeline.body.kinematics import joint_positions
-        from pipeline.evaluate.metrics import mpjpe
-
-        arr = record.arrays(body.skeleton.n_dofs)
-        pred = joint_positions(arr["poses"], body.skeleton)
-        res = mpjpe(pred, arr["frames"], body.skeleton.joint_names, gt.positions, gt.frames, gt.names)
+        res = _evaluate(record, body.skeleton, gt)
         extra["evaluation"] = {k: v for k, v in res.to_dict().items() if k != "per_frame"}
         error_mm = res.per_frame_mm
+        if smoothed:
+            raw = _evaluate(tracked, body.skeleton, gt)
+            extra["evaluation_unsmoothed"] = {k: v for k, v in raw.to_dict().items() if k != "per_frame"}
     if overlay:
         extra["silhouette_iou"] = write_overlays(out, tracker, record, error_mm)
     extra["silhouettes"] = observer.silhouette_report(frames=range(start, stop))
     return write_outputs(out, record, body, config, float(session.fps or 30.0), extra)
+
+
+def _evaluate(record: TrackRecord, skeleton, gt):
+    """MPJPE of a record's poses against the ground truth (``SESSION/gt/joints.csv``)."""
+    from pipeline.body.kinematics import joint_positions
+    from pipeline.evaluate.metrics import mpjpe
+
+    arr = record.arrays(skeleton.n_dofs)
+    pred = joint_positions(arr["poses"], skeleton)
+    return mpjpe(pred, arr["frames"], skeleton.joint_names, gt.positions, gt.frames, gt.names)
 
 
 def write_overlays(out: Path, tracker: Tracker, record, error_mm: np.ndarray | None) -> dict:

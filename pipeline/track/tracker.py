@@ -286,8 +286,15 @@ class TrackRecord:
             "reinitialised": np.asarray(self.reinitialised, dtype=bool),
         }
 
+    def reordered(self, frames: Sequence[int]) -> TrackRecord:
+        """The record with its rows in the order of ``frames`` (each a frame of the record)."""
+        row = {f: i for i, f in enumerate(self.frames)}
+        idx = [row[int(f)] for f in frames]
+        return TrackRecord(*([getattr(self, name)[i] for i in idx] for name in _RECORD_FIELDS))
+
     @classmethod
     def from_arrays(cls, z: dict[str, np.ndarray]) -> TrackRecord:
+        n = len(z["frames"])
         return cls(
             frames=[int(f) for f in z["frames"]],
             poses=list(z["poses"]),
@@ -296,8 +303,11 @@ class TrackRecord:
             energy=[float(e) for e in z["energy"]],
             evals=[int(e) for e in z["evals"]],
             seconds=[float(s) for s in z["seconds"]],
-            reinitialised=[bool(r) for r in z["reinitialised"]] if "reinitialised" in z else [],
+            reinitialised=[bool(r) for r in z["reinitialised"]] if "reinitialised" in z else [False] * n,
         )
+
+
+_RECORD_FIELDS = ("frames", "poses", "best", "spread", "energy", "evals", "seconds", "reinitialised")
 
 
 class Tracker:
@@ -450,11 +460,21 @@ class Tracker:
         checkpoint: Path | None = None,
         resume: bool = False,
         progress: Progress | None = None,
+        anchor: int | None = None,
     ) -> TrackRecord:
-        """Track ``frames`` (in order); checkpoint after each; continue a checkpoint with ``resume``."""
+        """Track ``frames`` (in order); checkpoint after each; continue a checkpoint with ``resume``.
+
+        With ``anchor`` (one of ``frames``; issue 16, item 4) the frames from the anchor on are tracked
+        forwards, then those before it backwards from the anchor: the backward pass starts from the
+        tracking state just after the anchor frame (as a run ``[anchor, anchor - 1, ...]`` would), so
+        the anchor is tracked once; the body's ``initial_pose`` must be the anchor's pose. The record
+        comes back in the order of ``frames``; the checkpoint holds it in tracking order.
+        """
         frames = [int(f) for f in frames]
         if not frames:
             raise InputError("no frames to track", field="frames")
+        order, split = tracking_order(frames, anchor)
+        two_way = split < len(order)
         sk = self.body.skeleton
         record = TrackRecord()
         seq = SequentialOptimiser(
@@ -462,22 +482,26 @@ class Tracker:
             budget=self.config.particles * self.config.layers, beta=self.config.beta, bounds=self.bounds,
             perturbation=joint_perturbation(sk) if self.config.perturbation == "tangent" else None,
         )  # fmt: skip
+        anchor_state, first = None, (order[0] if two_way else None)
         if resume and checkpoint is not None and checkpoint.is_file():
-            record, state, colours = self._load_checkpoint(checkpoint, frames)
+            record, state, anchor_state, colours = self._load_checkpoint(checkpoint, order, first)
             seq.state = state
             if colours is not None:
                 self.model_colours = colours
             log.info("resuming after frame %d (%d done)", record.frames[-1], len(record.frames))
         done = set(record.frames)
-        for i, f in enumerate(frames):
+        for i, f in enumerate(order):
             if f in done:
                 continue
+            if i == split:  # the backward pass: from the state the anchor frame left
+                seq.state = anchor_state
+            past = list(range(i)) if i < split else [0, *range(split, i)]  # this pass's frames so far
             t0 = time.perf_counter()
             lik = self.likelihood(f)
             energy = LayeredEnergy(lik, self.config.layers)
             shift = None
-            if self.config.temporal == "constant_velocity" and len(record.poses) >= 2:
-                shift = record.poses[-1] - record.poses[-2]
+            if self.config.temporal == "constant_velocity" and len(past) >= 2:
+                shift = record.poses[past[-1]] - record.poses[past[-2]]
             kept_state = seq.state
             res = seq.step(energy, rng=np.random.default_rng([self.config.seed, f]), shift=shift)
             est = self._estimate(res)
@@ -485,8 +509,9 @@ class Tracker:
             lik.set_layer(self.config.layers - 1)
             e_final = float(lik(est[None])[0])
             again_from_seed = False
+            history = [record.energy[k] for k in past]
             if (self.keypoints is not None and self.config.reinit
-                    and self._lost(est, f, e_final, record.energy, lik.obs)):
+                    and self._lost(est, f, e_final, history, lik.obs)):
                 after = seq.state
                 seq.state = kept_state  # restart the frame, not the next one, from the seed
                 again = self._reinitialise(seq, f, est, e_final, lik)
@@ -505,17 +530,30 @@ class Tracker:
             record.evals.append(int(res.n_evals))
             record.seconds.append(time.perf_counter() - t0)
             record.reinitialised.append(again_from_seed)
+            if i == 0 and two_way:
+                anchor_state = seq.state
             if checkpoint is not None:
-                self._save_checkpoint(checkpoint, record, seq.state)
-            report(progress, i + 1, len(frames), f"frame {f} E={record.energy[-1]:.3g}")
-        return record
+                self._save_checkpoint(checkpoint, record, seq.state, first, anchor_state)
+            report(progress, i + 1, len(order), f"frame {f} E={record.energy[-1]:.3g}")
+        return record.reordered(frames) if two_way else record
 
     # ---- checkpoints ------------------------------------------------------------------------------
 
-    def _save_checkpoint(self, path: Path, record: TrackRecord, state: TrackingState | None) -> None:
+    def _save_checkpoint(
+        self,
+        path: Path,
+        record: TrackRecord,
+        state: TrackingState | None,
+        anchor: int | None = None,
+        anchor_state: TrackingState | None = None,
+    ) -> None:
         arrays = record.arrays(self.body.skeleton.n_dofs)
         if state is not None:
             arrays.update({f"state_{k}": v for k, v in state.to_arrays().items()})
+        if anchor is not None:  # a two-way run: where its backward pass starts
+            arrays["anchor"] = np.asarray(anchor, dtype=np.int64)
+            if anchor_state is not None:
+                arrays.update({f"anchor_state_{k}": v for k, v in anchor_state.to_arrays().items()})
         if self.model_colours is not None:
             arrays["model_colours"] = self.model_colours
         arrays["fingerprint"] = np.asarray(self.config.fingerprint())
@@ -525,8 +563,8 @@ class Tracker:
             json.dump({"per_frame_seconds": seconds.tolist()}, fh)
 
     def _load_checkpoint(
-        self, path: Path, frames: list[int]
-    ) -> tuple[TrackRecord, TrackingState | None, np.ndarray | None]:
+        self, path: Path, order: list[int], anchor: int | None
+    ) -> tuple[TrackRecord, TrackingState | None, TrackingState | None, np.ndarray | None]:
         try:
             z = dict(np.load(path, allow_pickle=False))
             z["seconds"] = _checkpoint_seconds(path, len(z["frames"]))
@@ -538,13 +576,36 @@ class Tracker:
                 "checkpoint was written with other settings; rerun with the same options or without --resume",
                 path=path,
             )
+        written = int(z["anchor"]) if "anchor" in z else None
+        if written != anchor:
+            was = f"both ways from frame {written}" if written is not None else "forwards"
+            raise InputError(f"checkpoint was written tracking {was}; rerun with the same --direction and "
+                             "subject, or without --resume", path=path)  # fmt: skip
         record = TrackRecord.from_arrays(z)
-        if record.frames and record.frames != frames[: len(record.frames)]:
+        if record.frames and record.frames != order[: len(record.frames)]:
             raise InputError("checkpoint covers other frames than --frames asks for", path=path)
-        state = None
-        if "state_x" in z:
-            state = TrackingState.from_arrays({k[6:]: v for k, v in z.items() if k.startswith("state_")})
-        return record, state, z.get("model_colours")
+
+        def state_of(prefix: str) -> TrackingState | None:
+            n = len(prefix)
+            keys = {k[n:]: v for k, v in z.items() if k.startswith(prefix)}
+            return TrackingState.from_arrays(keys) if "x" in keys else None
+
+        anchor_state = state_of("anchor_state_")
+        if anchor is not None and record.frames and anchor_state is None:
+            raise InputError("checkpoint lacks the anchor's state; remove it to start afresh", path=path)
+        return record, state_of("state_"), anchor_state, z.get("model_colours")
+
+
+def tracking_order(frames: Sequence[int], anchor: int | None) -> tuple[list[int], int]:
+    """The order :meth:`Tracker.run` tracks ``frames`` in and where its backward pass starts: ``anchor``
+    and the frames after it, then the frames before it, nearest first (``anchor=None``: as given)."""
+    frames = [int(f) for f in frames]
+    if anchor is None:
+        return frames, len(frames)
+    if int(anchor) not in frames:
+        raise InputError(f"anchor frame {anchor} is not among the frames to track", field="anchor")
+    k = frames.index(int(anchor))
+    return frames[k:] + frames[:k][::-1], len(frames) - k
 
 
 def timings_path(checkpoint: Path) -> Path:
@@ -570,5 +631,6 @@ __all__ = [
     "Tracker",
     "joint_perturbation",
     "parse_likelihoods",
+    "tracking_order",
     "weighted_spread",
 ]
