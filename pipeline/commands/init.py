@@ -65,6 +65,20 @@ def anchor_from_args(args: argparse.Namespace):
     return parse_anchor(args.anchor, candidates=args.anchor_candidates, span=args.anchor_frames)
 
 
+def _bar_from_first_call(label: str, unit: str):
+    """A progress bar whose clock starts at its first report (the anchor's, after the whole init)."""
+    from pipeline.core.progress import ProgressBar
+
+    bar = None
+
+    def progress(done: int, total: int, message: str = "") -> None:
+        nonlocal bar
+        bar = bar or ProgressBar(label, unit=unit)
+        bar(done, total, message)
+
+    return progress
+
+
 def run(args: argparse.Namespace) -> int:
     from pipeline.core.progress import ProgressBar
     from pipeline.track.init import run_init
@@ -75,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
         args.session, args.out, frame=args.frame, body=args.body, config=config,
         shape_space=args.shape_space, calibration=args.calibration,
         progress=ProgressBar("init", unit="stages"), anchor=anchor,
-        anchor_progress=ProgressBar("anchor", unit="frames"),
+        anchor_progress=_bar_from_first_call("anchor", "frames"),
     )  # fmt: skip
     line = f"subject -> {args.out}: standing height {summary['standing_height_m']:.3f} m"
     if "true_height_m" in summary:

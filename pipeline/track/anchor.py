@@ -227,6 +227,7 @@ def select_anchor(
     full = replace(init_config, fit_shape=False)
     cheap = full if config.frame is not None else config.candidate_config(init_config)
     poses, energies = [], []
+    report(progress, 0, len(frames), f"fitting the pose on {len(frames)} frames")
     for k, f in enumerate(frames):
         pose = np.asarray(fitted_pose, dtype=np.float64) if f == fitted_frame else fit(f, cheap)
         poses.append(pose)
