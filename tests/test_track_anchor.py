@@ -60,12 +60,17 @@ def test_candidates_are_spread_over_the_take_and_include_the_fitted_frame():
 def test_the_ground_test_and_the_choice():
     energies = [0.05, 0.20, 0.15, 0.30, 0.18]
     heights = [0.25, 0.01, 0.0, 0.02, -0.01]  # the lowest energy is in the air
-    assert on_ground(heights).tolist() == [False, True, True, True, True]
+    assert on_ground(heights, energies).tolist() == [False, True, True, True, True]
     assert choose_anchor(energies, heights) == 2
     # a calibration whose floor is 1 m below z = 0: the take's own lowest feet are the floor
     assert choose_anchor(energies, [h - 1.0 for h in heights]) == 2
-    # a fit pushed 40 cm through the floor is not on the ground either
-    assert choose_anchor([0.2, 0.3, 0.05, 0.25, 0.01], [0.0, 0.01, -0.4, 0.02, 0.3]) == 0
+    # the raster jumps session, 8 candidates (cheap fits): frames 0 and 59 in the air; the worst fits
+    # (42, 51) sank their feet 10 cm below the others (and 10 cm below the truth), which a plain
+    # minimum or a low percentile would take for the floor, leaving out 17 and 25
+    energies = [0.094, 0.239, 0.175, 0.184, 0.212, 0.391, 0.348, 0.179]
+    heights = [0.187, 0.013, -0.065, -0.057, -0.094, -0.197, -0.193, 0.228]
+    assert on_ground(heights, energies).tolist() == [False, True, True, True, True, False, False, False]
+    assert choose_anchor(energies, heights) == 2
 
 
 def test_lowest_foot_follows_the_root():

@@ -13,9 +13,9 @@ carries the loss to the end. With ``--anchor auto`` the init then
    not every frame has landmarks), and measures the height of its lowest foot (metres, the lowest
    vertex skinned to a foot or toe bone);
 3. keeps the candidates whose lowest foot is on the ground (:func:`on_ground`: within
-   ``ground_tolerance`` of the floor z = 0, or of the take's lowest foot height, read robustly as the
-   25th percentile of the candidates', for a calibration whose floor is not at z = 0) and picks the one
-   with the lowest energy (:func:`choose_anchor`);
+   ``ground_tolerance`` of the floor z = 0, or of the take's lowest foot height, read from the
+   better-fitting half of the candidates, for a floor that is not at z = 0) and picks the one with the
+   lowest energy (:func:`choose_anchor`);
 4. fits the chosen frame again at the init's full pose budget when it is not the fitted frame, and keeps
    the better of the two fits.
 
@@ -147,23 +147,22 @@ def lowest_foot(body: Body, poses: np.ndarray) -> np.ndarray:
     return (z[:, feet] if feet.any() else z).min(axis=1)
 
 
-def on_ground(heights: Sequence[float], tolerance: float = 0.05) -> np.ndarray:
+def on_ground(heights: Sequence[float], energies: Sequence[float], tolerance: float = 0.05) -> np.ndarray:
     """(N,) bool: the lowest foot within ``tolerance`` metres of the floor z = 0, or of the take's lowest
-    foot height (the 25th percentile of ``heights``: robust to a fit pushed through the floor, and right
-    for a calibration whose floor is elsewhere)."""
+    foot height, read from the better-fitting half of the candidates (energy at most the median): a
+    poor fit sinks its feet through the floor (cheap fits of the jumps session: 10 cm below the
+    truth) and would pull a plain minimum down, and a synthetic or unaligned session's floor need not
+    be at z = 0 (the jumps session's feet stand 6 cm below it)."""
     h = np.asarray(heights, dtype=np.float64)
-    floor = float(np.percentile(h, 25))
+    e = np.asarray(energies, dtype=np.float64)
+    floor = float(h[e <= np.median(e)].min())
     return (np.abs(h) <= tolerance) | (np.abs(h - floor) <= tolerance)
 
 
 def choose_anchor(energies: Sequence[float], heights: Sequence[float], tolerance: float = 0.05) -> int:
-    """Index of the lowest energy among the candidates on the ground (:func:`on_ground`); of all of them
-    if none is (every fit off the floor: logged)."""
+    """Index of the lowest energy among the candidates on the ground (:func:`on_ground`)."""
     e = np.asarray(energies, dtype=np.float64)
-    grounded = on_ground(heights, tolerance)
-    if not grounded.any():
-        log.warning("anchor: no candidate has a foot on the ground; choosing among all of them")
-        grounded[:] = True
+    grounded = on_ground(heights, e, tolerance)
     return int(np.flatnonzero(grounded)[np.argmin(e[grounded])])
 
 
@@ -234,10 +233,11 @@ def select_anchor(
         energies.append(float(pose_energy(observer, body, f, pose, init_config.fit_energy)[0]))
         report(progress, k + 1, len(frames), f"frame {f} E={energies[-1]:.3f}")
     heights = [float(h) for h in lowest_foot(body, np.stack(poses))]
-    grounded = on_ground(heights, config.ground_tolerance)
+    grounded = on_ground(heights, energies, config.ground_tolerance)
     best = choose_anchor(energies, heights, config.ground_tolerance) if config.frame is None else 0
-    candidates = [{"frame": int(f), "energy": e, "lowest_foot_m": h, "on_ground": bool(g)}
-                  for f, e, h, g in zip(frames, energies, heights, grounded, strict=True)]  # fmt: skip
+    candidates = [{"frame": int(f), "energy": e, "lowest_foot_m": h, "on_ground": bool(g),
+                   "pose": [float(x) for x in p]}
+                  for f, e, h, g, p in zip(frames, energies, heights, grounded, poses, strict=True)]  # fmt: skip
     choice = AnchorChoice(int(frames[best]), poses[best], candidates)
     if cheap is not full and choice.frame != fitted_frame:
         # a candidate's fit is cheap: fit the chosen frame again at the init's budget, keep the better
