@@ -52,7 +52,7 @@ def session(tmp_path_factory):
 
 def test_candidates_are_spread_over_the_take_and_include_the_fitted_frame():
     assert candidate_frames(0, 60, 8) == [0, 8, 17, 25, 34, 42, 51, 59]
-    assert candidate_frames(0, 60, 8, fitted=30) == [0, 8, 17, 25, 30, 42, 51, 59]  # the nearest, 34, gave way
+    assert candidate_frames(0, 60, 8, fitted=30) == [0, 8, 17, 25, 30, 42, 51, 59]  # 34 gave way
     assert candidate_frames(10, 13, 8) == [10, 11, 12]
     assert candidate_frames(0, 60, 4, fitted=70) == [0, 20, 39, 59]  # outside the span: not added
 

@@ -134,9 +134,9 @@ def _record(poses: np.ndarray, spread: np.ndarray) -> TrackRecord:
 
 def test_smoothing_keeps_a_fast_swing_and_fills_a_lost_frame():
     # a run at 30 fps: the forearm swings 1.4 rad peak to peak in 0.6 s (up to 7 rad/s), the thigh
-    # 1.0 rad in 0.7 s, the root moves 3 m/s; the tracker's estimates are 0.02 rad off, its particle
-    # spread 0.03 (CMA-ES's final population on the demo walk), and frame 30 is lost: the forearm
-    # 0.9 rad off, its particles spread wide
+    # 1.0 rad in 0.7 s, the root moves 3 m/s; the particle spread as CMA-ES leaves it (raster jumps
+    # session: 0.01-0.03 rad, the root 3-5 mm) and the estimates off by as much; frame 30 is lost: the
+    # forearm 0.9 rad off, its particles spread wide
     sk = load_skeleton()
     dof = {d.name: i for i, d in enumerate(sk.dofs)}
     t = np.arange(60) / 30.0
@@ -145,8 +145,9 @@ def test_smoothing_keeps_a_fast_swing_and_fills_a_lost_frame():
     truth[:, elbow] = 0.8 + 0.7 * np.sin(2 * np.pi * t / 0.6)
     truth[:, hip] = 0.5 * np.sin(2 * np.pi * t / 0.7)
     truth[:, dof["root_tx"]] = 3.0 * t
-    noisy = truth + np.random.default_rng(0).normal(0.0, 0.02, truth.shape)
-    spread = np.full_like(truth, 0.03)
+    spread = np.full_like(truth, 0.02)
+    spread[:, :3] = 0.004
+    noisy = truth + np.random.default_rng(0).normal(size=truth.shape) * spread
     noisy[30, elbow] += 0.9
     spread[30] = 0.4
     smoothed = np.array(smooth_record(_record(noisy, spread), sk).poses)

@@ -169,7 +169,8 @@ def choose_anchor(energies: Sequence[float], heights: Sequence[float], tolerance
 def pose_energy(observer: Observer, body: Body, frame: int, poses: np.ndarray, name: str) -> np.ndarray:
     """(N,) the init's whole-pose energy ``name`` (``InitConfig.fit_energy``) of ``poses`` at ``frame``."""
     obs = observer.observe(int(frame), colour=False)
-    lik = make_likelihood(name, obs, Scene(body.pose_vertices, observer.cameras, body.mesh.faces))
+    scene = Scene(body.pose_vertices, observer.cameras, body.mesh.faces, cull_backfaces=body.mesh.is_closed)
+    lik = make_likelihood(name, obs, scene)
     return np.asarray(lik(np.atleast_2d(poses)), dtype=np.float64)
 
 
@@ -235,9 +236,9 @@ def select_anchor(
     heights = [float(h) for h in lowest_foot(body, np.stack(poses))]
     grounded = on_ground(heights, energies, config.ground_tolerance)
     best = choose_anchor(energies, heights, config.ground_tolerance) if config.frame is None else 0
+    rows = zip(frames, energies, heights, grounded, poses, strict=True)
     candidates = [{"frame": int(f), "energy": e, "lowest_foot_m": h, "on_ground": bool(g),
-                   "pose": [float(x) for x in p]}
-                  for f, e, h, g, p in zip(frames, energies, heights, grounded, poses, strict=True)]  # fmt: skip
+                   "pose": [float(x) for x in p]} for f, e, h, g, p in rows]  # fmt: skip
     choice = AnchorChoice(int(frames[best]), poses[best], candidates)
     if cheap is not full and choice.frame != fitted_frame:
         # a candidate's fit is cheap: fit the chosen frame again at the init's budget, keep the better
