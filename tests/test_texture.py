@@ -292,6 +292,11 @@ def test_frame_and_pose_selection(tmp_path):
     assert frames == [0] and np.array_equal(poses[0], init) and "initial_pose" in source
     with pytest.raises(InputError, match="--poses"):
         resolve_poses(tmp_path, init, 10, [0, 5], None)
+    # a subject whose pose is of frame 4 (mocap init --frame 4): that frame, not frame 0
+    frames, poses, _ = resolve_poses(tmp_path, init, 10, None, None, pose_frame=4)
+    assert frames == [4] and np.array_equal(poses[0], init)
+    with pytest.raises(InputError, match="other than 4"):
+        resolve_poses(tmp_path, init, 10, [0], None, pose_frame=4)
     track = tmp_path / "pose.npz"  # a tracking result covers frames 3..6
     np.savez(track, poses=np.arange(4)[:, None] + np.zeros((4, 25)), frames=np.arange(3, 7))
     frames, poses, _ = resolve_poses(tmp_path, init, 10, None, track)

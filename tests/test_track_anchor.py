@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from pipeline.body.loader import capsule_subject, load_body
+from pipeline.body.start_poses import StartPoses, read_start_poses
 from pipeline.cli import main
 from pipeline.core.errors import InputError
 from pipeline.demo import DEMO_CLIP
@@ -16,14 +17,12 @@ from pipeline.synth.cameras import RingRig
 from pipeline.synth.session import SynthConfig, make_session
 from pipeline.track.anchor import (
     AnchorConfig,
-    StartPoses,
     candidate_frames,
     choose_anchor,
     lowest_foot,
     on_ground,
     parse_anchor,
     plan_direction,
-    read_start_poses,
     select_anchor,
 )
 from pipeline.track.init import InitConfig, run_init
@@ -130,14 +129,14 @@ def test_init_writes_the_anchor_and_track_goes_both_ways_from_it(session, tmp_pa
 
 def test_the_direction_plan(session, tmp_path):
     pose = np.zeros(25)
-    here = StartPoses(2, {2: pose + 1, 0: pose}, str(session.resolve()))
+    here = StartPoses(2, 0, {2: pose + 1, 0: pose}, str(session.resolve()))
     assert plan_direction("auto", here, session, 0, 4).anchor == 2
     assert plan_direction("both", here, session, 0, 4).direction == "both"
     fwd = plan_direction("forward", here, session, 0, 4)
     assert fwd.anchor is None and fwd.start_pose is pose  # the fitted frame's pose at the first frame
     assert plan_direction("auto", here, session, 2, 4).direction == "forward"  # the anchor starts the range
     assert plan_direction("auto", here, session, 3, 4).start_pose is None  # no pose known at frame 3
-    other = StartPoses(2, {2: pose}, str(tmp_path))  # a subject fitted on another take
+    other = StartPoses(2, 2, {2: pose}, str(tmp_path))  # a subject fitted on another take
     assert plan_direction("auto", other, session, 0, 4).direction == "forward"
     with pytest.raises(InputError, match="another session"):
         plan_direction("both", other, session, 0, 4)

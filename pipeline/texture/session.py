@@ -3,8 +3,9 @@
 The subject's tracking proxy carries the atlas (``proxy.npz``: xatlas UVs, ``atlas_size``); the texture
 is blended onto it (pipeline/texture/blend.py) from the frames asked for, each posed by
 
-- ``SUBJECT/subject.json``'s ``initial_pose`` (the registered pose ``mocap init`` found) for the
-  first frame when no pose file is given,
+- ``SUBJECT/subject.json``'s pose of the frame ``mocap init`` fitted (``fitted_frame`` /
+  ``fitted_pose``; a subject without them: ``initial_pose`` for the first frame) when no pose file is
+  given (:mod:`pipeline.body.start_poses`),
 - a pose file (``--poses``): a tracking result ``OUT/pose.npz`` or a synthetic session's
   ``SESSION/gt/poses.npz`` (``poses (N, 25)``, optional ``frames (N,)``),
 - and, for other frames without a pose file, ``SESSION/gt/poses.npz`` when the session has one.
@@ -28,6 +29,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from pipeline.body.start_poses import read_start_poses
 from pipeline.core.atomic import atomic_save, atomic_write
 from pipeline.core.errors import InputError, MissingInputError
 from pipeline.core.progress import Progress, report
@@ -100,8 +102,10 @@ def resolve_poses(
     n_frames: int,
     frames: Sequence[int] | None,
     poses_path: Path | None,
+    pose_frame: int = 0,
 ) -> tuple[list[int], np.ndarray, str]:
-    """The frames to blend and their poses (module docstring): ``(frames, poses (N, D), source)``."""
+    """The frames to blend and their poses (module docstring): ``(frames, poses (N, D), source)``;
+    ``initial_pose`` is the subject's pose of frame ``pose_frame``."""
     d = len(initial_pose)
     if poses_path is not None:
         table = _read_pose_file(Path(poses_path), d)
@@ -113,8 +117,8 @@ def resolve_poses(
             raise InputError(f"the pose file has no pose for frames {missing or 'of the session'}",
                              path=poses_path, field="frames")
         return list(frames), np.stack([table[f] for f in frames]), str(poses_path)
-    if frames is None or list(frames) == [0]:
-        return [0], np.asarray(initial_pose, dtype=np.float64)[None], "subject initial_pose"
+    if frames is None or list(frames) == [pose_frame]:
+        return [pose_frame], np.asarray(initial_pose, dtype=np.float64)[None], "subject initial_pose"
     gt = session_root / "gt" / "poses.npz"
     if gt.is_file():
         log.info("posing frames %s by the session's ground truth %s", list(frames), gt)
@@ -124,7 +128,8 @@ def resolve_poses(
             raise InputError(f"no ground-truth pose for frames {missing}", path=gt, field="frames")
         return list(frames), np.stack([table[f] for f in frames]), str(gt)
     raise InputError(
-        "frames other than 0 need their poses: pass --poses OUT/pose.npz (a tracking result)", field="poses"
+        f"frames other than {pose_frame} need their poses: pass --poses OUT/pose.npz (a tracking result)",
+        field="poses",
     )
 
 
@@ -358,8 +363,12 @@ def texture_session(
     session = Session.open(session_path, calibration=calibration, allow_crop=8, cache_frames=8)
     try:
         chosen = parse_frames(frames, session.n_frames)
+        known = read_start_poses(subject, body.initial_pose)  # the fitted frame's pose, where recorded
+        fitted = known.fitted_frame is not None and known.of_session(session.root)
+        frame0 = known.fitted_frame if fitted else 0
+        pose0 = known.poses[frame0] if fitted else body.initial_pose
         used, pose_arr, pose_source = resolve_poses(
-            session.root, body.initial_pose, session.n_frames, chosen, Path(poses) if poses else None
+            session.root, pose0, session.n_frames, chosen, Path(poses) if poses else None, frame0
         )
         posed_frames = body.pose_vertices(pose_arr)  # (N, V, 3)
         cams, posed, keys, backs = [], [], [], []

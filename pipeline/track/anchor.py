@@ -23,17 +23,17 @@ carries the loss to the end. With ``--anchor auto`` the init then
 the shape was fitted on as ``fitted_frame`` / ``fitted_pose``, and ``anchor_session`` (the session the
 frames belong to); the per-candidate figures go to ``SUBJECT/init/summary.json`` (``anchor``).
 
-``mocap track`` reads them back (:func:`read_start_poses`) and :func:`plan_direction` decides how to track
-a frame range: ``both`` (forwards from the anchor to the last frame, then backwards to the first,
-:meth:`pipeline.track.tracker.Tracker.run`), ``forward`` (from the range's first frame, with the
-subject's pose of that frame when it knows one), or ``auto`` (both when the anchor lies inside the range
-after its first frame). Frame numbers are 0-based frames of the session ``mocap init`` ran on; on another
-session (a batch's other takes) the subject's frames mean nothing and tracking goes forwards.
+``mocap track`` reads them back (:func:`pipeline.body.start_poses.read_start_poses`) and
+:func:`plan_direction` decides how to track a frame range: ``both`` (forwards from the anchor to the
+last frame, then backwards to the first, :meth:`pipeline.track.tracker.Tracker.run`), ``forward`` (from
+the range's first frame, with the subject's pose of that frame when it knows one), or ``auto`` (both
+when the anchor lies inside the range after its first frame). Frame numbers are 0-based frames of the
+session ``mocap init`` ran on; on another session (a batch's other takes) the subject's frames mean
+nothing and tracking goes forwards.
 """
 
 from __future__ import annotations
 
-import json
 import logging
 import os
 from collections.abc import Callable, Sequence
@@ -43,7 +43,7 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.body.loader import Body
-from pipeline.core.atomic import atomic_write
+from pipeline.body.start_poses import StartPoses, write_start_poses
 from pipeline.core.errors import InputError
 from pipeline.core.progress import Progress, report
 from pipeline.io.motion import parse_frame_range
@@ -270,60 +270,13 @@ def write_anchor(subject: str | os.PathLike, choice: AnchorChoice | None, fitted
                  fitted_pose: np.ndarray, session: str | os.PathLike) -> None:  # fmt: skip
     """Add the anchor (``initial_pose`` = its pose) and the fitted frame to ``SUBJECT/subject.json``
     (``choice=None``: the fitted frame is the anchor)."""
-    path = Path(subject) / "subject.json"
-    doc = json.loads(path.read_text(encoding="utf-8"))
-    anchor_frame = fitted_frame if choice is None else choice.frame
-    anchor_pose = fitted_pose if choice is None else choice.pose
-    doc.update(
-        initial_pose=[float(x) for x in anchor_pose],
-        anchor_frame=int(anchor_frame),
+    known = StartPoses(
+        anchor_frame=int(fitted_frame if choice is None else choice.frame),
         fitted_frame=int(fitted_frame),
-        fitted_pose=[float(x) for x in fitted_pose],
-        anchor_session=str(Path(session).resolve()),
+        poses={int(fitted_frame): np.asarray(fitted_pose, dtype=np.float64)},
+        session=str(Path(session).resolve()),
     )
-    with atomic_write(path) as fh:
-        json.dump(doc, fh, indent=1)
-
-
-@dataclass(frozen=True)
-class StartPoses:
-    """The poses a subject knows at frames of its session (``subject.json``).
-
-    Attributes
-    ----------
-    anchor_frame : the frame of ``initial_pose`` (``None``: a subject made before anchors, or by hand).
-    poses : {frame: (D,) pose}: the anchor's and the fitted frame's.
-    session : the session those frames belong to (``None`` if not recorded).
-    """
-
-    anchor_frame: int | None = None
-    poses: dict = field(default_factory=dict)
-    session: str | None = None
-
-
-def read_start_poses(subject: str | os.PathLike, initial_pose: np.ndarray) -> StartPoses:
-    """The anchor and fitted frames of ``SUBJECT/subject.json`` with their poses (absent: none)."""
-    path = Path(subject) / "subject.json"
-    doc = json.loads(path.read_text(encoding="utf-8"))
-    d = len(initial_pose)
-
-    def frame_of(key: str) -> int | None:
-        value = doc.get(key)
-        if value is None:
-            return None
-        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-            raise InputError(f"must be a frame number >= 0, got {value!r}", path=path, field=key)
-        return value
-
-    anchor, fitted = frame_of("anchor_frame"), frame_of("fitted_frame")
-    poses = {} if anchor is None else {anchor: np.asarray(initial_pose, dtype=np.float64)}
-    if fitted is not None and fitted not in poses:
-        pose = np.asarray(doc.get("fitted_pose", []), dtype=np.float64)
-        if pose.shape != (d,) or not np.all(np.isfinite(pose)):
-            raise InputError(f"expected {d} finite numbers", path=path, field="fitted_pose")
-        poses[fitted] = pose
-    session = doc.get("anchor_session")
-    return StartPoses(anchor, poses, str(session) if session is not None else None)
+    write_start_poses(subject, known, fitted_pose if choice is None else choice.pose)
 
 
 @dataclass(frozen=True)
@@ -347,7 +300,7 @@ def plan_direction(
     ``initial_pose`` (as before anchors, logged when that pose is of another frame)."""
     if direction not in DIRECTIONS:
         raise InputError(f"must be one of {', '.join(DIRECTIONS)}, not {direction!r}", field="--direction")
-    same = known.session is not None and Path(known.session) == Path(session).resolve()
+    same = known.of_session(session)
     anchor = known.anchor_frame if same else None
     inside = anchor is not None and start <= anchor < stop
     if direction == "both":

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.body.loader import load_body
+from pipeline.body.start_poses import read_start_poses
 from pipeline.core.atomic import check_output_path, locked_folder
 from pipeline.core.errors import InputError
 from pipeline.core.progress import Progress
@@ -20,7 +21,7 @@ from pipeline.observe.keypoints import load_session_keypoints
 from pipeline.observe.landmark_model import load_offsets
 from pipeline.observe.observations import ObservationConfig, Observer
 from pipeline.track import SMOOTHING
-from pipeline.track.anchor import Plan, plan_direction, read_start_poses
+from pipeline.track.anchor import Plan, plan_direction
 from pipeline.track.bidirectional import smooth_record
 from pipeline.track.outputs import write_outputs
 from pipeline.track.tracker import TrackConfig, Tracker, TrackRecord
