@@ -166,11 +166,13 @@ def choose_anchor(energies: Sequence[float], heights: Sequence[float], tolerance
     return int(np.flatnonzero(grounded)[np.argmin(e[grounded])])
 
 
-def pose_energy(observer: Observer, body: Body, frame: int, poses: np.ndarray, name: str) -> np.ndarray:
-    """(N,) the init's whole-pose energy ``name`` (``InitConfig.fit_energy``) of ``poses`` at ``frame``."""
+def pose_energy(observer: Observer, body: Body, frame: int, poses: np.ndarray, init_config) -> np.ndarray:
+    """(N,) the init's whole-pose energy (``InitConfig.fit_energy`` at its sharpest layer) of ``poses``
+    at ``frame``."""
     obs = observer.observe(int(frame), colour=False)
     scene = Scene(body.pose_vertices, observer.cameras, body.mesh.faces, cull_backfaces=body.mesh.is_closed)
-    lik = make_likelihood(name, obs, scene)
+    lik = make_likelihood(init_config.fit_energy, obs, scene)
+    lik.set_layer(init_config.layers - 1)
     return np.asarray(lik(np.atleast_2d(poses)), dtype=np.float64)
 
 
@@ -231,7 +233,7 @@ def select_anchor(
     for k, f in enumerate(frames):
         pose = np.asarray(fitted_pose, dtype=np.float64) if f == fitted_frame else fit(f, cheap)
         poses.append(pose)
-        energies.append(float(pose_energy(observer, body, f, pose, init_config.fit_energy)[0]))
+        energies.append(float(pose_energy(observer, body, f, pose, init_config)[0]))
         report(progress, k + 1, len(frames), f"frame {f} E={energies[-1]:.3f}")
     heights = [float(h) for h in lowest_foot(body, np.stack(poses))]
     grounded = on_ground(heights, energies, config.ground_tolerance)
@@ -243,7 +245,7 @@ def select_anchor(
     if cheap is not full and choice.frame != fitted_frame:
         # a candidate's fit is cheap: fit the chosen frame again at the init's budget, keep the better
         again = fit(choice.frame, full)
-        e_again = float(pose_energy(observer, body, choice.frame, again, init_config.fit_energy)[0])
+        e_again = float(pose_energy(observer, body, choice.frame, again, init_config)[0])
         choice.refit = {"energy": e_again, "kept": e_again < energies[best]}
         if e_again < energies[best]:
             choice.pose = again
