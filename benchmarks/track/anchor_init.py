@@ -4,7 +4,7 @@
 this process (the init's stages, then the anchor's candidates and refit), and every candidate's pose
 against the truth (MPJPE, the true lowest foot).
 
-    python benchmarks/track/anchor_init.py SESSION SUBJECT_OUT [--json PATH]
+    python benchmarks/track/anchor_init.py SESSION SUBJECT_OUT [--seed N] [--json PATH]
 """
 
 import argparse
@@ -18,12 +18,13 @@ from pipeline.body.loader import load_body
 from pipeline.evaluate.metrics import mpjpe
 from pipeline.io.joints_csv import read_joints_csv
 from pipeline.track.anchor import AnchorConfig, lowest_foot
-from pipeline.track.init import run_init
+from pipeline.track.init import InitConfig, run_init
 
 parser = argparse.ArgumentParser()
 parser.add_argument("session")
 parser.add_argument("subject")
 parser.add_argument("--json")
+parser.add_argument("--seed", type=int, default=0)
 args = parser.parse_args()
 
 marks = {"start": time.process_time()}
@@ -36,7 +37,8 @@ def anchor_progress(done, total, message=""):
         marks["candidates"] = time.process_time()
 
 
-summary = run_init(args.session, args.subject, anchor=AnchorConfig(), anchor_progress=anchor_progress)
+summary = run_init(args.session, args.subject, config=InitConfig(seed=args.seed), anchor=AnchorConfig(),
+                   anchor_progress=anchor_progress)  # fmt: skip
 marks["end"] = time.process_time()
 body = load_body(args.subject)
 truth_body = load_body(f"{args.session}/gt/subject")
