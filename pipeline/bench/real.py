@@ -77,6 +77,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--tile", type=int, default=240, help="tile height on the sheet, pixels (default 240)"
     )
+    parser.add_argument("--quality", type=int, default=80, help="JPEG quality of the sheet (default 80)")
     parser.add_argument("--calibration", type=Path, help="calibration file if not SESSION/calibration.toml")
 
 
@@ -180,6 +181,7 @@ def measure_run(run: Run, session, frames: np.ndarray, keypoints, *, resolution:
     timings = run.timings
     per_frame_s = [s for s in timings.get("per_frame_seconds", []) if s is not None]
     reinit = run.report.get("keypoints", {}).get("reinitialised_frames", [])
+    worst = tuple(int(i) for i in np.unravel_index(int(np.argmin(iou)), iou.shape))
     return {
         "label": run.label,
         "subject": str(run.subject),
@@ -190,10 +192,10 @@ def measure_run(run: Run, session, frames: np.ndarray, keypoints, *, resolution:
         "iou_per_camera": {n: round(float(v), 3) for n, v in zip(names, iou.mean(0), strict=True)},
         "iou_mean": round(float(iou.mean()), 3),
         "iou_worst": {
-            "value": round(float(iou.min()), 3),
-            "frame": int(frames[np.argmin(iou.min(1))]),
-            "camera": names[int(np.argmin(iou.min(0)))],
-        },  # fmt: skip
+            "value": round(float(iou[worst]), 3),
+            "frame": int(frames[worst[0]]),
+            "camera": names[worst[1]],
+        },
         "keypoint_median_px": round(float(np.nanmedian(kp_err)), 1) if finite.any() else None,
         "keypoint_p90_px": round(float(np.nanpercentile(kp_err, 90)), 1) if finite.any() else None,
         "keypoint_median_px_per_camera": {
@@ -339,7 +341,7 @@ def contact_sheet(runs: list[Run], session, frames: list[int], tile_height: int 
     return np.concatenate([header, body], axis=0)
 
 
-def write_jpeg(path: Path, rgb: np.ndarray, quality: int = 85) -> None:
+def write_jpeg(path: Path, rgb: np.ndarray, quality: int = 80) -> None:
     """Write an RGB image as JPEG atomically."""
     import cv2
 
@@ -383,6 +385,8 @@ def run(args: argparse.Namespace) -> dict:
         raise InputError(
             "--resolution >= 16, --step >= 1, --tile >= 32, --dilate in [0, 0.5)", field="options"
         )
+    if not 1 <= args.quality <= 100:
+        raise InputError(f"must be in [1, 100], got {args.quality}", field="--quality")
     session = open_session(args.session, calibration=args.calibration)
     if not 1 <= args.min_views <= session.n_cameras:
         raise InputError(f"must be in [1, {session.n_cameras}]", field="--min-views")
@@ -423,7 +427,7 @@ def run(args: argparse.Namespace) -> dict:
     }
     if args.sheet is not None:
         shown = [int(f) for f in frames if f % args.step == 0] or [int(frames[0])]
-        write_jpeg(args.sheet, contact_sheet(runs, session, shown, tile_height=args.tile))
+        write_jpeg(args.sheet, contact_sheet(runs, session, shown, tile_height=args.tile), args.quality)
         result["sheet"] = {"path": str(args.sheet), "frames": shown}
         print(f"contact sheet -> {args.sheet} (frames {shown[0]}..{shown[-1]} every {args.step})")
     return result
