@@ -1,0 +1,32 @@
+#!/usr/bin/env python
+"""Seconds per frame of the tracker at 200 x 10 x 4 views, 320 px, CMA-ES, per likelihood, from the
+session's true subject: one warm-up frame (compilation, first-frame set-up), then frames 1-3. Run once
+per checkout (PYTHONPATH) on the same machine back to back and compare the ratios.
+
+Usage: speed_bench.py SESSION OUT.json LIKELIHOOD [LIKELIHOOD ...]
+"""
+
+import json
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+from pipeline.track.run import track_session
+from pipeline.track.tracker import TrackConfig
+
+session, out = sys.argv[1], sys.argv[2]
+subject = str(Path(session) / "gt" / "subject")
+results = {}
+with tempfile.TemporaryDirectory() as tmp:
+    for lik in sys.argv[3:]:
+        cfg = TrackConfig(particles=200, layers=10, likelihoods=lik, optimiser="cmaes", long_side=320, seed=0)
+        warm, run = Path(tmp) / "warm", Path(tmp) / "run"
+        for folder in (warm, run):
+            shutil.rmtree(folder, ignore_errors=True)
+        track_session(session, subject, warm, cfg, frames="0:1")
+        rep = track_session(session, subject, run, cfg, frames="1:4")
+        results[lik] = {"s_per_frame": rep["totals"]["seconds_per_frame"],
+                        "mpjpe_mm": rep["evaluation"]["mpjpe_mean_mm"]}  # fmt: skip
+        print(lik, results[lik], flush=True)
+Path(out).write_text(json.dumps(results, indent=1), encoding="utf-8")
