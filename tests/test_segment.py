@@ -1,6 +1,7 @@
 """``mocap segment`` (issue #15, item 2): masks + landmarks written whole and resumable, its refusals
 (MediaPipe missing, a video that fails mid-way), and MediaPipe on the real Pose2Sim capture."""
 
+import shutil
 import sys
 
 import cv2
@@ -120,8 +121,9 @@ def test_a_view_on_another_person_is_dropped(walk, tmp_path):
     def shifted():
         d = base()
         made.append(d)
-        if len(made) == 3:  # camera 2 follows someone 40 px to the side
+        if len(made) == 3:  # camera 2 follows someone 40 px to the side: landmarks and mask
             d.landmarks = d.landmarks + np.array([40.0, 0.0])
+            d.masks = [np.roll(m, 40, axis=1) for m in d.masks]
         return d
 
     root = tmp_path / "s"
@@ -132,6 +134,7 @@ def test_a_view_on_another_person_is_dropped(walk, tmp_path):
     s2 = Session.open(root)
     out = segment_session(s2, range(0, 2), detector_factory=shifted)
     assert out["dropped"] == {"cam_0": 0, "cam_1": 0, "cam_2": 2, "cam_3": 0}
+    assert not any(out["masks_kept"].values())
     kp = load_session_keypoints(root, s2.cameras, s2.n_frames)
     assert np.isnan(kp.xy[2, :2]).all() and np.isfinite(kp.xy[[0, 1, 3], :2][:, :, MODEL_INDICES]).all()
     # the dropped view's mask is held from its previous frame (empty at the first): never the other person
@@ -146,9 +149,9 @@ class LockedDetector:
     """Knows each frame by its image; until ``reset()`` it follows a wrong pose (its landmarks 40 px
     aside), as MediaPipe's video mode does after a bad first detection."""
 
-    def __init__(self, images, landmarks, masks, locked):
+    def __init__(self, images, landmarks, masks, locked, stuck=False):
         self.images, self.landmarks, self.masks, self.locked = images, landmarks, masks, locked
-        self.resets = 0
+        self.stuck, self.resets = stuck, 0  # stuck: wrong whatever it is told
 
     def detect(self, rgb):
         k = next(i for i, im in enumerate(self.images) if np.array_equal(im, rgb))
@@ -158,7 +161,7 @@ class LockedDetector:
         return Detection(xy, vis, self.masks[k].astype(np.float32))
 
     def reset(self):
-        self.locked = False
+        self.locked = self.stuck
         self.resets += 1
 
     def close(self):
@@ -179,14 +182,16 @@ def test_a_view_locked_on_a_wrong_pose_is_detected_again(walk, tmp_path):
     )
     made = []
 
-    def make():
+    def make(stuck=()):
         c = len(made)
         cam = s2.cameras[c]
         masks = [
             cv2.imread(str(walk / "gt" / "masks" / cam.name / f"{f:06d}.png"), 0) > 127 for f in range(3)
         ]
         images = [s2.frame(c, f) for f in range(3)]
-        made.append(LockedDetector(images, cam.project(pts), masks, locked=c == 2))
+        made.append(
+            LockedDetector(images, cam.project(pts), masks, locked=c in (2, *stuck), stuck=c in stuck)
+        )
         return made[-1]
 
     out = segment_session(s2, range(0, 3), detector_factory=make)
@@ -197,6 +202,20 @@ def test_a_view_locked_on_a_wrong_pose_is_detected_again(walk, tmp_path):
     truth = s2.cameras[2].project(pts[:3])
     np.testing.assert_allclose(kp.xy[2, :3][:, MODEL_INDICES], truth, atol=1e-3)
     assert (cv2.imread(str(mask_path(root, "cam_2", 0)), 0) > 127).any()  # its own mask, not a held one
+    # camera 1 stays on its wrong pose: its landmarks are dropped, but its mask holds the person the
+    # other views triangulate, so it is kept rather than the previous (at frame 0: empty) one
+    for p in (root / "keypoints", root / "masks"):
+        shutil.rmtree(p)
+    made.clear()
+    out = segment_session(s2, range(0, 3), detector_factory=lambda: make(stuck=(1,)))
+    assert (
+        out["dropped"]["cam_1"] == 3 and out["masks_kept"]["cam_1"] == 3 and out["redetected"]["cam_2"] == 1
+    )
+    kp = load_session_keypoints(root, s2.cameras, s2.n_frames)
+    assert np.isnan(kp.xy[1, :3]).all()
+    for f in range(3):
+        truth = cv2.imread(str(walk / "gt" / "masks" / "cam_1" / f"{f:06d}.png"), 0) > 127
+        np.testing.assert_array_equal(cv2.imread(str(mask_path(root, "cam_1", f)), 0) > 127, truth)
 
 
 def test_a_video_that_fails_midway_leaves_whole_files(walk, tmp_path):

@@ -36,11 +36,13 @@ def run(args: argparse.Namespace) -> int:
     dropped = ", ".join(f"{k} {v}" for k, v in summary["dropped"].items() if v) or "none"
     swapped = ", ".join(f"{k} {v}" for k, v in summary.get("relabelled", {}).items() if v) or "none"
     again = ", ".join(f"{k} {v}" for k, v in summary.get("redetected", {}).items() if v) or "none"
+    kept = ", ".join(f"{k} {v}" for k, v in summary.get("masks_kept", {}).items() if v) or "none"
     per = summary.get("seconds_per_image")
     print(
         f"segmented {summary['frames']} frames ({summary['skipped']} already done) -> {args.session}/masks, "
         f"{args.session}/keypoints; views detected again (disagreeing with the others): {again}; "
         f"left and right relabelled: {swapped}; views dropped (another person or pose): {dropped}"
+        + (f" (their masks kept: {kept})" if kept != "none" else "")
         + (f"; {per:.3f} s per image" if per is not None else "")
     )
     return 0

@@ -4,8 +4,8 @@ Writes, for every camera ``<cam>`` and frame ``f`` of the range:
 
 - ``SESSION/masks/<cam>/<f:06d>.png``: 8-bit, 255 = person (> 127 counts as person), the
   detector's segmentation thresholded at 0.5; an empty mask where the detector finds nobody; the
-  camera's previous mask where the view was dropped (below: the session's mask loader wants a
-  file for every frame);
+  camera's previous mask where the view followed another person (below: the session's mask
+  loader wants a file for every frame);
 - ``SESSION/keypoints/<cam>.npz``: the 33 landmarks (:mod:`pipeline.observe.keypoints`), pixels
   at the camera's full resolution; NaN where nobody was found or the view was dropped.
 
@@ -20,8 +20,10 @@ second person) or locked onto a wrong pose (in video mode the detector starts ea
 previous one's landmarks, so a bad first detection can hold for the whole clip: a Cycles jumps
 session's cam_2 stayed 30-50 px off for 40 frames at 640x480). That view's detector is reset and the
 frame detected again; if the new landmarks agree with the other views they are kept (counted as
-``redetected``), else the view is dropped for that frame (NaN landmarks, the previous mask held). Each file
-is written atomically (temporary file, then rename): a crash or a video that fails mid-way leaves
+``redetected``), else the view's landmarks are dropped for that frame (NaN). Its mask is kept if it
+holds the person the other views agree on (most of their triangulated landmarks project onto it:
+a wrong pose of the right person, ``masks_kept``), else the camera's previous mask is held (another
+person; an empty mask at the first frame). Each file is written atomically (temporary file, then rename): a crash or a video that fails mid-way leaves
 whole files only, and the keypoint files hold exactly the frames done, so a second run resumes
 (frames already in the keypoint files are skipped).
 
@@ -187,6 +189,32 @@ def _stack(found: list[Detection | None], n: int) -> tuple[np.ndarray, np.ndarra
     return xy, vis
 
 
+def _binary_mask(d: Detection, cam, threshold: float) -> np.ndarray:
+    """The detection's person probability at the camera's size, thresholded to 0 / 255."""
+    prob = d.mask
+    if prob.shape != (cam.height, cam.width):
+        prob = cv2.resize(prob, cam.size, interpolation=cv2.INTER_LINEAR)
+    return np.where(prob > threshold, 255, 0).astype(np.uint8)
+
+
+def mask_confirmed(mask: np.ndarray, cam, points: np.ndarray, *, share: float = 0.75, least: int = 6) -> bool:
+    """Whether ``mask`` (H, W) holds the person whose landmarks the views agree on: at least
+    ``share`` of the triangulated ``points`` (L, 3) that project into the image (and at least
+    ``least`` of them) fall on it. Tells a wrong pose of the right person (keep the mask) from
+    another person (do not)."""
+    pts = points[np.isfinite(points).all(-1)]
+    if len(pts) < least:
+        return False
+    uv, depth = cam.project_with_depth(pts)
+    px = np.round(uv).astype(int)
+    inside = (
+        (depth > 0) & (px[:, 0] >= 0) & (px[:, 0] < cam.width) & (px[:, 1] >= 0) & (px[:, 1] < cam.height)
+    )
+    if int(inside.sum()) < least:
+        return False
+    return bool(np.mean(mask[px[inside, 1], px[inside, 0]] > 127) >= share)
+
+
 def segment_session(
     session: Session,
     frames: range,
@@ -207,8 +235,8 @@ def segment_session(
     todo = [f for f in frames if f not in done]
     summary = {"frames": len(todo), "skipped": len(frames) - len(todo),
                "dropped": {c.name: 0 for c in cams}, "no_person": {c.name: 0 for c in cams},
-               "redetected": {c.name: 0 for c in cams},
-               "relabelled": {c.name: 0 for c in cams}}  # fmt: skip
+               "redetected": {c.name: 0 for c in cams}, "relabelled": {c.name: 0 for c in cams},
+               "masks_kept": {c.name: 0 for c in cams}}  # fmt: skip
     if not todo:
         log.info("all %d frames already segmented", len(frames))
         return summary
@@ -230,7 +258,7 @@ def segment_session(
                 images += 1
             xy, vis = _stack(found, len(cams))
             xy, vis, mirrored = relabel_mirrored(cams, xy, vis)  # left and right swapped in a view
-            _, inliers, _ = triangulate_ransac(cams, xy, vis)
+            points, inliers, _ = triangulate_ransac(cams, xy, vis)
             bad = inconsistent_views(inliers, vis)
             for c in np.flatnonzero(bad):
                 # In video mode a detector tracks its person from the previous frame's landmarks, so a
@@ -245,9 +273,9 @@ def segment_session(
                 seconds += time.perf_counter() - t0
                 trial = found[:c] + [again] + found[c + 1 :]
                 txy, tvis, tmirrored = relabel_mirrored(cams, *_stack(trial, len(cams)))
-                _, tin, _ = triangulate_ransac(cams, txy, tvis)
+                tpoints, tin, _ = triangulate_ransac(cams, txy, tvis)
                 if again is not None and not inconsistent_views(tin, tvis)[c]:
-                    found, xy, vis, inliers, mirrored = trial, txy, tvis, tin, tmirrored
+                    found, xy, vis, points, inliers, mirrored = trial, txy, tvis, tpoints, tin, tmirrored
                     summary["redetected"][cams[c].name] += 1
                 else:
                     reset()  # the next frame starts afresh too
@@ -258,33 +286,36 @@ def segment_session(
                     k = rows[c].frames.index(f)
                     for lst in (rows[c].frames, rows[c].xy, rows[c].vis):
                         del lst[k]
+                mask = None if d is None else _binary_mask(d, cam, threshold)
                 if bad[c]:
-                    # the session's mask loader wants a file per frame: the camera's last mask stands
-                    # in (the person moves little between frames), an empty one at the first frame
                     summary["dropped"][cam.name] += 1
                     log.info(
-                        "frame %d, camera %s: the detector followed someone else; view dropped", f, cam.name
+                        "frame %d, camera %s: the landmarks disagree with the other views'; dropped",
+                        f,
+                        cam.name,
                     )
-                    prev = mask_path(root, cam.name, f - 1)
-                    held = cv2.imread(str(prev), cv2.IMREAD_GRAYSCALE) if prev.is_file() else None
-                    if held is None or held.shape != (cam.height, cam.width):
-                        held = np.zeros((cam.height, cam.width), np.uint8)
-                    _write_mask(mask_path(root, cam.name, f), held)
                     rows[c].add(
                         f, np.full((N_LANDMARKS, 2), np.nan, np.float32), np.zeros(N_LANDMARKS, np.float32)
                     )
+                    if mask is not None and mask_confirmed(mask, cam, points):
+                        # a wrong pose of the right person: the mask holds the person the other views see
+                        summary["masks_kept"][cam.name] += 1
+                    else:
+                        # another person: the session's mask loader wants a file per frame, so the
+                        # camera's last mask stands in (the person moves little between frames), an
+                        # empty one at the first frame
+                        prev = mask_path(root, cam.name, f - 1)
+                        mask = cv2.imread(str(prev), cv2.IMREAD_GRAYSCALE) if prev.is_file() else None
+                        if mask is None or mask.shape != (cam.height, cam.width):
+                            mask = np.zeros((cam.height, cam.width), np.uint8)
+                    _write_mask(mask_path(root, cam.name, f), mask)
                     continue
                 if mirrored[c] is not None:
                     summary["relabelled"][cam.name] += 1
                     log.info("frame %d, camera %s: left and right swapped (%s)", f, cam.name, mirrored[c])
-                if d is None:
+                if mask is None:
                     summary["no_person"][cam.name] += 1
                     mask = np.zeros((cam.height, cam.width), np.uint8)
-                else:
-                    prob = d.mask
-                    if prob.shape != (cam.height, cam.width):
-                        prob = cv2.resize(prob, cam.size, interpolation=cv2.INTER_LINEAR)
-                    mask = np.where(prob > threshold, 255, 0).astype(np.uint8)
                 _write_mask(mask_path(root, cam.name, f), mask)
                 rows[c].add(f, xy[c], vis[c])
             if (i + 1) % flush_every == 0:
