@@ -15,16 +15,17 @@ views are triangulated by RANSAC (:func:`~pipeline.observe.landmark_model.triang
 A view whose landmarks agree with the others once the person's left and right are swapped (the
 detector took a back view for a front view: the demo's cam02 for 20 frames) is relabelled
 (:func:`~pipeline.observe.landmark_model.relabel_mirrored`); its mask is the right person's and is
-kept. A view whose landmarks are still mostly outliers followed someone else (the Pose2Sim demo's cam01 has a
-second person) or locked onto a wrong pose (in video mode the detector starts each frame from the
-previous one's landmarks, so a bad first detection can hold for the whole clip: a Cycles jumps
-session's cam_2 stayed 30-50 px off for 40 frames at 640x480). That view's detector is reset and the
-frame detected again; if the new landmarks agree with the other views they are kept (counted as
-``redetected``), else the view's landmarks are dropped for that frame (NaN). Its mask is kept if it
-holds the person the other views agree on (most of their triangulated landmarks project onto it:
+kept. A view whose landmarks are still mostly outliers followed someone else (the Pose2Sim demo's
+cam01 has a second person) or locked onto a wrong pose (in video mode the detector starts each frame
+from the previous one's landmarks, so a bad first detection can hold for the whole clip: a Cycles
+jumps session's cam_2 stayed 30-50 px off for 40 frames at 640x480). That view's detector is reset
+and the frame detected again; if the new landmarks agree with the other views they are kept (counted
+as ``redetected``), else the view's landmarks are dropped for that frame (NaN). Its mask is kept if
+it holds the person the other views agree on (most of their triangulated landmarks project onto it:
 a wrong pose of the right person, ``masks_kept``), else the camera's previous mask is held (another
-person; an empty mask at the first frame). Each file is written atomically (temporary file, then rename): a crash or a video that fails mid-way leaves
-whole files only, and the keypoint files hold exactly the frames done, so a second run resumes
+person; an empty mask at the first frame). Each file is written atomically (temporary file, then
+rename): a crash or a video that fails mid-way leaves whole files only, and the keypoint files hold
+exactly the frames done, so a second run resumes
 (frames already in the keypoint files are skipped).
 
 The detector is MediaPipe BlazePose (``mediapipe==0.10.14``, the ``[segment]`` extra: its wheel
