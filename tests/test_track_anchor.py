@@ -99,7 +99,7 @@ def test_selection_picks_the_clean_frame_on_the_ground(session):
     assert choice.frame == 2
     np.testing.assert_array_equal(choice.pose, truth[2])
     # candidates at the cheap budget, the fitted frame kept as it is, the chosen one fitted again in full
-    assert fits == [(1, 3000), (2, 3000), (3, 3000), (2, 500)]
+    assert fits == [(1, 150), (2, 150), (3, 150), (2, 500)]  # 3/10 of the init's whole-pose run
     assert choice.refit == {"energy": rows[2]["energy"], "kept": False}
 
 
@@ -107,7 +107,7 @@ def test_init_writes_the_anchor_and_track_goes_both_ways_from_it(session, tmp_pa
     subject = tmp_path / "subject"
     config = InitConfig(particles=8, layers=2, refine_evals=120, refine_restarts=1, fit_shape=False,
                         long_side=200)  # fmt: skip
-    anchor = AnchorConfig(candidates=4, particles=6, layers=2, refine_evals=0)
+    anchor = AnchorConfig(candidates=4)
     summary = run_init(session, subject, body="capsule", config=config, anchor=anchor)
     doc = json.loads((subject / "subject.json").read_text())
     frames = [c["frame"] for c in summary["anchor"]["candidates"]]

@@ -6,7 +6,7 @@ carries the loss to the end. With ``--anchor auto`` the init then
 
 1. fits the pose alone (the body just fitted, held fixed) on ``candidates`` frames spread evenly over
    the take, by the init's own pose stages (:func:`pipeline.track.init.initialise`, stages 1-5, seeded
-   from the landmarks where ``SESSION/keypoints/`` exist) at a cheaper budget
+   from the landmarks where ``SESSION/keypoints/`` exist) at a sixth of their budget
    (:meth:`AnchorConfig.candidate_config`); the fitted frame keeps its full fit;
 2. scores every candidate by the init's whole-pose energy, the silhouette XOR (per view XOR over the
    observed area, the mean over views: comparable between frames; the keypoint term is left out because
@@ -61,22 +61,16 @@ class AnchorConfig:
 
     Attributes
     ----------
-    frame : the anchor frame itself (its pose fitted at the init's full pose budget), or ``None`` to
-        choose it among candidates.
+    frame : the anchor frame itself (its pose fitted at the init's pose budget), or ``None`` to choose
+        it among candidates.
     candidates : frames tried, spread evenly over ``span`` (the fitted frame counts as one when inside).
     span : ``A:B`` frame range of the candidates (0-based, B exclusive; default the whole take).
-    particles, layers, refine_evals, refine_restarts : the init's pose budget for a candidate (the init's
-        own, ``mocap init --particles`` etc., for the anchor's final fit).
     ground_tolerance : metres; a candidate's lowest foot within this of the floor is on the ground.
     """
 
     frame: int | None = None
     candidates: int = 8
     span: str = ":"
-    particles: int = 30
-    layers: int = 6
-    refine_evals: int = 3000
-    refine_restarts: int = 1
     ground_tolerance: float = 0.05
 
     def __post_init__(self) -> None:
@@ -84,17 +78,18 @@ class AnchorConfig:
             raise InputError(f"must be a frame number >= 0, got {self.frame!r}", field="--anchor")
         if not 2 <= self.candidates <= 1000:
             raise InputError(f"must be in [2, 1000], got {self.candidates}", field="--anchor-candidates")
-        if self.particles < 2 or self.layers < 1:
-            raise InputError("need at least 2 particles and 1 layer", field="anchor particles")
-        if self.refine_evals < 0 or self.refine_restarts < 1:
-            raise InputError("refine_evals >= 0 and refine_restarts >= 1", field="anchor refine")
         if not 0 < self.ground_tolerance < 1:
             raise InputError(f"must be in (0, 1) m, got {self.ground_tolerance}", field="ground_tolerance")
 
-    def candidate_config(self, init_config):
-        """The init's settings (an ``InitConfig``) for a candidate: this budget, no shape stages."""
-        return replace(init_config, particles=self.particles, layers=self.layers, fit_shape=False,
-                       refine_evals=self.refine_evals, refine_restarts=self.refine_restarts)  # fmt: skip
+    @staticmethod
+    def candidate_config(init_config):
+        """The init's settings (an ``InitConfig``) for a candidate: no shape stages, half the particles,
+        3/4 of the layers, one whole-pose run of 3/10 of the evaluations (at the init's defaults 30 x 6
+        per stage and 3000: about a sixth of its pose budget)."""
+        c = init_config
+        return replace(c, fit_shape=False, particles=max(2, c.particles // 2),
+                       layers=max(1, 3 * c.layers // 4), refine_evals=3 * c.refine_evals // 10,
+                       refine_restarts=1)  # fmt: skip
 
 
 def parse_anchor(text: str, **options) -> AnchorConfig | None:
