@@ -230,7 +230,7 @@ def test_init_without_landmarks_ignores_them(walk, tmp_path):
     root, _, points = walk
     s = view_of(root, tmp_path / "s")
     write_landmarks(s, points, np.random.default_rng(0))
-    small = dict(particles=6, layers=2, shape_particles=4, shape_layers=1, refine_evals=0, fit_shape=False)
+    small = dict(particles=6, layers=2, refine_evals=0, fit_shape=False)
     for landmarks in (False, True):
         out = tmp_path / f"subject_{landmarks}"
         summary = run_init(s, out, body="capsule", config=InitConfig(landmarks=landmarks, **small))

@@ -144,9 +144,9 @@ def test_init_fits_height_and_refuses_bad_input(session, tmp_path, capsys):
 
     from pipeline.track.init import InitConfig, run_init
 
-    summary = run_init(
-        session, tmp_path / "subject", body="capsule", config=InitConfig(particles=20, layers=4)
-    )
+    config = InitConfig(particles=20, layers=4, shape_frames=2, shape_rounds=2, shape_evals=200,
+                        shape_pose_evals=1000)  # fmt: skip
+    summary = run_init(session, tmp_path / "subject", body="capsule", config=config)
     assert abs(summary["standing_height_m"] - summary["true_height_m"]) < 0.08
     assert len(list((tmp_path / "subject" / "init").glob("*.png"))) == len(summary["stages"])
     body = load_body(tmp_path / "subject")
@@ -158,15 +158,15 @@ def test_init_fits_height_and_refuses_bad_input(session, tmp_path, capsys):
     assert "outside" in capsys.readouterr().err
 
 
-def test_apparent_height_of_a_jump(tmp_path):
+def test_start_height_of_a_jump(tmp_path):
     # CMU 01_01 from frame 390 at 30 fps (the jumps benchmark start): in the air at frame 0, so the
-    # top of its silhouettes reads well above the standing height; over the frames, floor-corrected,
-    # the apparent height is within a few centimetres of it
+    # top of its silhouettes reads well above the standing height; the start height read over the
+    # take (a high quantile of the apparent heights, no offset) is within a few centimetres of it
     import json
 
     from pipeline.observe.observations import ObservationConfig, Observer
-    from pipeline.track.init import HEIGHT_OFFSET, apparent_height, silhouette_centre, silhouette_edge_height
     from pipeline.track.run import open_session
+    from pipeline.track.shape_fit import silhouette_centre, silhouette_edge_height, start_height, survey
 
     config = SynthConfig(frames=21, start=390, rig=RingRig(size=(320, 240)), seed=3)
     path = make_session(read_bvh(shared_file("cmu/01_01.bvh")), tmp_path / "jump", config=config)
@@ -174,9 +174,9 @@ def test_apparent_height_of_a_jump(tmp_path):
     observer = Observer(open_session(path), ObservationConfig(long_side=240))
     obs = observer.observe(0, colour=False)
     top0 = silhouette_edge_height(obs, observer.cameras, silhouette_centre(obs, observer.cameras), "top")
-    height = apparent_height(observer, range(0, 21, 3))
+    height = start_height(survey(observer, range(0, 21, 2)).heights)
     assert top0 - truth > 0.08  # the premise: frame 0 is in the air
-    assert abs(height + HEIGHT_OFFSET - truth) < 0.05, (height, truth)
+    assert abs(height - truth) < 0.08, (height, truth)
 
 
 def test_quick_demo_runs_end_to_end(tmp_path, capsys):

@@ -25,6 +25,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--refine-restarts", type=int, default=3, help="whole-pose CMA-ES runs (default 3)")
     parser.add_argument("--no-shape", action="store_true", help="keep the mean shape, fit the pose only")
     parser.add_argument(
+        "--shape-frames", type=int, default=4,
+        help="frames the shape is fitted over, the fitted one included, chosen across the take "
+        "(default 4; 1 = the fitted frame only; each costs a pose fit)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--shape-rounds", type=int, default=2,
+        help="rounds of shape step + height probes with the poses refitted (default 2)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--shape-evals", type=int, default=600,
+        help="bodies tried per shape round, each scored on all shape frames (default 600)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--shape-pose-evals", type=int, default=10_000,
+        help="whole-pose evaluations per shape frame and body after each shape step (default 10000; 0: none)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--shape-probe", type=float, default=0.04,
+        help="metres: each shape round also tries bodies this much shorter and taller, the poses refitted "
+        "(default 0.04; 0 = none)",
+    )  # fmt: skip
+    parser.add_argument(
         "--resolution", type=int, default=240, help="longer image side for the fit (default 240)"
     )
     parser.add_argument("--shape-space", type=Path, help="shape_space.npz (default: the cached one)")
@@ -59,7 +81,9 @@ def config_from_args(args: argparse.Namespace):
     return InitConfig(
         particles=args.particles, layers=args.layers, long_side=args.resolution,
         fit_shape=not args.no_shape, refine_evals=args.refine_evals, refine_restarts=args.refine_restarts,
-        seed=args.seed, silhouettes=args.silhouettes, landmarks=not args.no_landmarks,
+        shape_frames=args.shape_frames, shape_rounds=args.shape_rounds, shape_evals=args.shape_evals,
+        shape_pose_evals=args.shape_pose_evals, shape_probe=args.shape_probe, seed=args.seed,
+        silhouettes=args.silhouettes, landmarks=not args.no_landmarks,
     )  # fmt: skip
 
 
@@ -99,6 +123,9 @@ def run(args: argparse.Namespace) -> int:
     if "true_height_m" in summary:
         line += f" (true {summary['true_height_m']:.3f} m)"
     print(line)
+    fit = summary.get("shape_fit")
+    if fit:
+        print(f"shape fitted over frames {', '.join(map(str, fit['frames']))}")
     if "anchor" in summary:
         a = summary["anchor"]
         print(f"anchor frame {a['anchor_frame']} of {len(a['candidates'])} candidates: tracking starts there")

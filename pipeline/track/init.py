@@ -15,22 +15,39 @@ CMA-Annealing (Alg. 9) in the hierarchy of fig. 4.18:
    and restarts: the stages above hold the other DOFs while a group moves, which leaves couplings out
    of reach (on the demo walk the first-frame error goes from 96 mm to 22 mm);
 6. the shape features (height, weight, muscle, gender, body shape for a MakeHuman body; height for a
-   capsule body) with the pose held, on the XOR energy, then stage 5 again for the new body;
-7. shape and the whole pose refined together in small ranges.
+   capsule body) fitted over several frames at once (:mod:`pipeline.track.shape_fit`; issue 16): the
+   fitted frame and ``shape_frames - 1`` more chosen across the take, spread in time and unlike in
+   silhouette, each posed by stages 1-5 on the start body; then ``shape_rounds`` rounds of a shape
+   step (CMA-ES on the mean of their XOR energies, the poses held, the root heights free) and
+   height probes (the body ``shape_probe`` shorter / taller, every frame's whole pose refitted by
+   stage 5's CMA-ES; the lowest joint energy wins). The thesis fits the shape on the one frame
+   (fig. 4.19, columns 5-6) with the pose in small ranges: there a bent knee reads as a short leg,
+   and a budget of 144 bodies moved the height 2 mm.
 
 The relaxed energy guides the pose stages but is not used for the shape: its coverage term rewards
 bodies larger than the outline (a 72 kg demo performer fitted 150 kg), while the XOR is unbiased
-once the pose fits (80 kg).
+once the pose fits. The shape frames' silhouettes are subtracted at the frames' resolution and
+area-averaged to the fit's (:class:`pipeline.track.shape_fit.SharpSilhouettes`): subtracted on the
+downscaled image they are 17 % too large at 240 px and the body came out ~30 kg heavy. The height
+starts from a high quantile of the silhouettes' apparent heights over the take
+(:func:`pipeline.track.shape_fit.start_height`), with no offset: the fit moves it.
+
+Cost: stages 1-5 cost about ``(9 + 3 * headings) * particles * layers + restarts * refine_evals``
+energy evaluations per frame (~1.2 ms of CPU each, nearly independent of the resolution), the
+fitted frame with ``refine_restarts`` runs of stage 5, the other shape frames one; each shape round
+``shape_evals`` bodies (~7 ms + 1.2 ms per frame each) and ``3 * shape_frames * shape_pose_evals``
+pose evaluations (the probes). The defaults: about 0.3 M evaluations, SHAPE_COST_NOTE.
 
 With 2D landmarks (``SESSION/keypoints/``, ``mocap segment``; issue #15) the landmarks of the frame
 are triangulated (RANSAC over views) and seed the root position, the heading and the limbs
 (:func:`pipeline.track.keypoint_seed.seed_pose`) before stage 1; stage 2 then refines that one
 heading instead of trying four, and the pose stages add the keypoint term to the silhouette energy.
-At the end the landmark offsets in the bones' frames are fitted on the frame
+At the end the landmark offsets in the bones' frames are fitted on the shape frames
 (:func:`pipeline.observe.landmark_model.fit_offsets`, ``SUBJECT/keypoint_offsets.npz``).
 
 After every stage the model contour is drawn over each camera image (``SUBJECT/init/NN_stage.png``,
-like fig. 4.19).
+like fig. 4.19), and after every shape round over each shape frame's images
+(``SUBJECT/init/shape/roundR_frameFFFFFF.png``).
 """
 
 from __future__ import annotations
@@ -38,8 +55,8 @@ from __future__ import annotations
 import logging
 import os
 import shutil
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -47,7 +64,6 @@ import numpy as np
 from pipeline.body.limits import load_joint_limits
 from pipeline.body.loader import Body, capsule_subject, load_body, save_capsule_subject
 from pipeline.body.skeleton import load_skeleton
-from pipeline.camera.model import triangulate
 from pipeline.core.atomic import check_output_path
 from pipeline.core.errors import InputError
 from pipeline.core.progress import Progress, report
@@ -57,11 +73,27 @@ from pipeline.observe.landmark_model import default_offsets, fit_offsets, save_o
 from pipeline.observe.likelihood import LIKELIHOODS, Likelihood, WeightedSum, make_likelihood
 from pipeline.observe.observations import FrameObservations, ObservationConfig, Observer
 from pipeline.optimise import CMAES, Bounds, CMAAnnealing
-from pipeline.render.scene import Scene, project_vertices
+from pipeline.render.scene import Scene
 from pipeline.track.anchor import AnchorConfig, FixedShape, plan_candidates, select_anchor, write_anchor
 from pipeline.track.keypoint_seed import frame_landmarks, seed_pose
 from pipeline.track.needle_init import fit_needle_subject
 from pipeline.track.overlay import contour_overlay, model_silhouettes, write_png
+from pipeline.track.shape_fit import (
+    MAX_PROBE,
+    MAX_SHAPE_FRAMES,
+    MIN_SHAPE_EVALS,
+    JointShapeEnergy,
+    ShapeFitSettings,
+    SharpSilhouettes,
+    candidate_frames,
+    choose_frames,
+    fit_shape,
+    silhouette_centre,
+    silhouette_edge_height,
+    start_height,
+    survey,
+    usable_frames,
+)
 from pipeline.track.tracker import LayeredEnergy
 
 log = logging.getLogger(__name__)
@@ -75,13 +107,20 @@ class InitConfig:
     ----------
     particles : CMA-Annealing particles per stage layer.
     layers : layers per stage.
-    shape_particles, shape_layers : the same for the (costlier) shape stages.
     refine_evals, refine_popsize, refine_sigma, refine_restarts : the whole-pose CMA-ES stage:
         evaluations per run, population, initial step (radians; 3 cm for the root position), runs
-        from the same start (the best is kept); ``refine_evals=0`` skips the stage.
+        from the same start (the best is kept; one run on the shape frames other than the fitted
+        one); ``refine_evals=0`` skips the stage.
     fit_energy : likelihood of the whole-pose and shape stages: ``xor`` or ``silhouette`` (relaxed).
     long_side : image resolution (longer side) for the fit.
     fit_shape : run the shape stages.
+    shape_frames : frames the shape is fitted over (the fitted one included; 1 = that frame only).
+    shape_rounds : rounds of shape step + pose step.
+    shape_evals : bodies evaluated per shape step (CMA-ES; each scored on all shape frames).
+    shape_pose_evals : whole-pose evaluations (CMA-ES, ``refine_sigma``) per frame and body after each
+        shape step (0: none).
+    shape_probe : metres; the shape rounds also try bodies this much shorter and taller, the poses
+        refitted (0: no probes; :func:`pipeline.track.shape_fit.fit_shape`).
     seed : random seed.
     silhouettes : where the observed silhouettes come from (:data:`SILHOUETTE_SOURCES`).
     landmarks : use ``SESSION/keypoints/`` where the session has them (the seed, the keypoint term,
@@ -90,14 +129,17 @@ class InitConfig:
 
     particles: int = 60
     layers: int = 8
-    shape_particles: int = 24
-    shape_layers: int = 6
     long_side: int = 240
     refine_evals: int = 10_000
     refine_popsize: int = 60
     refine_sigma: float = 0.35
     refine_restarts: int = 3
     fit_shape: bool = True
+    shape_frames: int = 4
+    shape_rounds: int = 2
+    shape_evals: int = 600
+    shape_pose_evals: int = 10_000
+    shape_probe: float = 0.04
     fit_energy: str = "xor"
     seed: int = 0
     silhouettes: str = "auto"
@@ -105,9 +147,11 @@ class InitConfig:
 
     def __post_init__(self) -> None:
         if self.silhouettes not in SILHOUETTE_SOURCES:
-            raise InputError(f"must be one of {', '.join(SILHOUETTE_SOURCES)}, not {self.silhouettes!r}",
-                             field="silhouettes")
-        for name in ("particles", "layers", "shape_particles", "shape_layers"):
+            raise InputError(
+                f"must be one of {', '.join(SILHOUETTE_SOURCES)}, not {self.silhouettes!r}",
+                field="silhouettes",
+            )
+        for name in ("particles", "layers"):
             if int(getattr(self, name)) < 2 and name.endswith("particles"):
                 raise InputError("need at least 2 particles", field=name)
             if int(getattr(self, name)) < 1:
@@ -117,12 +161,21 @@ class InitConfig:
         if not self.refine_sigma > 0:
             raise InputError(f"must be positive, got {self.refine_sigma}", field="refine_sigma")
         if self.fit_energy not in ("xor", "silhouette"):
-            raise InputError(f"must be 'xor' or 'silhouette', not {self.fit_energy!r}",
-                             field="fit_energy")
-
-
-HEIGHT_FRAMES = 60  # frames from the fitted one over which the apparent height is read
-HEIGHT_OFFSET = 0.05  # standing height - apparent height (apparent_height; 0-6 cm off on 6 sessions)
+            raise InputError(f"must be 'xor' or 'silhouette', not {self.fit_energy!r}", field="fit_energy")
+        if not 1 <= self.shape_frames <= MAX_SHAPE_FRAMES:
+            raise InputError(
+                f"must be in 1..{MAX_SHAPE_FRAMES}, got {self.shape_frames}", field="shape_frames"
+            )
+        if self.shape_rounds < 1:
+            raise InputError(f"must be at least 1, got {self.shape_rounds}", field="shape_rounds")
+        if self.shape_evals < MIN_SHAPE_EVALS:
+            raise InputError(
+                f"must be at least {MIN_SHAPE_EVALS}, got {self.shape_evals}", field="shape_evals"
+            )
+        if self.shape_pose_evals < 0:
+            raise InputError(f"must be >= 0, got {self.shape_pose_evals}", field="shape_pose_evals")
+        if not 0.0 <= self.shape_probe <= MAX_PROBE:
+            raise InputError(f"must be in [0, {MAX_PROBE}] m, got {self.shape_probe}", field="shape_probe")
 
 
 class ShapeModel:
@@ -140,6 +193,11 @@ class ShapeModel:
         self, body: Body, features: np.ndarray, pose: np.ndarray, folder: Path
     ) -> None:  # pragma: no cover
         raise NotImplementedError
+
+    def standing_height(self, body: Body, features: np.ndarray) -> float:
+        """The standing height of the body (metres): its mesh's extent in z."""
+        verts = body.mesh.vertices
+        return float(verts[:, 2].max() - verts[:, 2].min())
 
 
 class CapsuleShape(ShapeModel):
@@ -178,6 +236,7 @@ class MakeHumanShape(ShapeModel):
         mean = subj.make_subject(self.space, {}, iterations=0).features
         self.start = np.clip(np.array([float(mean[n]) for n in self.names]), self.lower, self.upper)
         self._skeleton = load_skeleton()
+        self._maps: dict | None = None
 
     def _subject(self, features: np.ndarray, iterations: int = 0):
         from pipeline.body import subject as subj
@@ -188,12 +247,68 @@ class MakeHumanShape(ShapeModel):
         return subj.make_subject(self.space, feats, iterations=iterations)
 
     def make(self, features: np.ndarray) -> Body:
-        from pipeline.body import proxy as px
+        """The tracking body of ``features`` (clipped to the ranges): ``p = M f`` (eq. 4.3.2.1), the
+        body on the floor, its proxy and joints. Everything but the floor contact is linear in ``p``,
+        so the proxy vertices and joint positions come from maps built once (:meth:`_linear_maps`):
+        ~2 ms a body against ~26 ms through :func:`make_subject` (the same body to 1e-9 m;
+        tests/test_init_shape.py), which is what lets the shape fit afford a real budget."""
+        if self._maps is None:
+            self._maps = self._linear_maps()
+        m = self._maps
+        f = np.clip(np.asarray(features, dtype=np.float64), self.lower, self.upper)
+        fv = self.space.feature_vector(dict(zip(self.names, map(float, f), strict=True)))
+        p = self.space.weights_from_features(fv)
+        floor = float(np.min(m["floor_z"] + p @ m["floor_dz"]))
+        verts = m["proxy"] + np.tensordot(p, m["proxy_d"], axes=1)
+        joints = m["joints"] + np.tensordot(p, m["joints_d"], axes=1)
+        verts[:, 2] -= floor
+        joints[:, 2] -= floor
+        pos = np.array(self._skeleton.rest_positions)
+        pos[m["joint_rows"]] = joints[m["joint_cols"]]
+        sk = self._skeleton.with_rest_positions(pos)
+        return Body(sk, replace(m["mesh"], vertices=verts), "makehuman", sk.zero_pose())
 
-        s = self._subject(features)
-        mesh = px.make_proxy(s, atlas=False).body_mesh()
-        sk = s.skeleton(self._skeleton)
-        return Body(sk, mesh, "makehuman", sk.zero_pose())
+    def _linear_maps(self) -> dict:
+        """Maps from the PCA weights to the proxy vertices and the joints (as in
+        :func:`pipeline.body.proxy.make_proxy`, :func:`pipeline.body.subject.joint_table` and
+        :meth:`Subject.skeleton`, which they replace in :meth:`make`), and the body's z for the floor."""
+        from pipeline.body import proxy as px
+        from pipeline.body.subject import joint_table
+
+        space = self.space
+        template = self._subject(self.start)
+        mesh = px.make_proxy(template, atlas=False).body_mesh()
+        nb = space.n_body_vertices
+        binding = space.proxy
+        corner = template.triangles[np.asarray(binding["tri"])]  # (Vp, 3) body vertices per proxy vertex
+        bary = np.asarray(binding["bary"], dtype=np.float64)
+
+        def proxy_of(v: np.ndarray) -> np.ndarray:  # (..., V, 3) -> (..., Vp, 3)
+            return np.einsum("...pcx,pc->...px", v[..., corner, :], bary)
+
+        def joints_of(v: np.ndarray) -> tuple[tuple[str, ...], np.ndarray]:
+            heads, tails = space.joints.ends(v)
+            return joint_table(space.joints.bone_names, heads, tails)
+
+        names, joints = joints_of(space.mean)
+        joints_d = np.stack([joints_of(c)[1] for c in space.components])
+        rows = [j for j, n in enumerate(self._skeleton.joint_names) if n in names]
+        cols = [names.index(self._skeleton.joint_names[j]) for j in rows]
+        return {
+            "mesh": mesh,
+            "proxy": proxy_of(space.mean[:nb]),
+            "proxy_d": proxy_of(space.components[:, :nb]),
+            "joints": joints,
+            "joints_d": joints_d,
+            "joint_rows": np.array(rows, dtype=int),
+            "joint_cols": np.array(cols, dtype=int),
+            "floor_z": space.mean[:nb, 2].copy(),
+            "floor_dz": space.components[:, :nb, 2].copy(),
+        }
+
+    def standing_height(self, body: Body, features: np.ndarray) -> float:
+        """The measured standing height of the full MakeHuman body (the proxy's top is ~1 mm lower)."""
+        return float(self._subject(features).measured["height"])
 
     def save(self, body: Body, features: np.ndarray, pose: np.ndarray, folder: Path) -> None:
         import json
@@ -210,70 +325,6 @@ class MakeHumanShape(ShapeModel):
         doc_path.write_text(json.dumps(doc, indent=1), encoding="utf-8")
 
 
-def silhouette_centre(obs: FrameObservations, cameras: Sequence) -> np.ndarray:
-    """World point triangulated from the centroids of the observed silhouettes (metres)."""
-    px = []
-    for m in obs.masks:
-        ys, xs = np.nonzero(m)
-        px.append([xs.mean(), ys.mean()] if len(xs) else [np.nan, np.nan])
-    point = triangulate(list(cameras), np.array(px)[:, None, :])[0]
-    if not np.all(np.isfinite(point)):
-        raise InputError("the performer is visible in fewer than two views; cannot initialise", field="frame")
-    return point
-
-
-def silhouette_edge_height(
-    obs: FrameObservations, cameras: Sequence, centre: np.ndarray, edge: str = "top"
-) -> float | None:
-    """Height (metres) of the top (``edge="top"``) or the bottom (``"bottom"``) of the performer: per
-    view, the ray through the highest / lowest silhouette pixel meets the vertical line through
-    ``centre``; the median over the views (``None`` when fewer than two views see enough)."""
-    heights = []
-    for m, cam in zip(obs.masks, cameras, strict=True):
-        ys, xs = np.nonzero(m)
-        if len(ys) < 20:
-            continue
-        row = ys.min() if edge == "top" else ys.max()
-        # the upper edge of the top pixel, the lower edge of the bottom one
-        px = np.array([xs[ys == row].mean(), row - 0.5 if edge == "top" else row + 0.5])
-        origin, d = cam.back_project_rays(px)
-        # closest point of the ray to the vertical line through the centre (horizontal distance)
-        o, dh = origin[:2] - centre[:2], d[:2]
-        denom = float(dh @ dh)
-        if denom < 1e-12:
-            continue
-        t = -float(o @ dh) / denom
-        if t > 0:
-            heights.append(float(origin[2] + t * d[2]))
-    return float(np.median(heights)) if len(heights) >= 2 else None
-
-
-def apparent_height(observer: Observer, frames: Sequence[int]) -> float | None:
-    """The height the performer appears to have over ``frames`` (metres): per frame the top of the
-    silhouettes minus their bottom where that is above the floor (a performer in the air), the median
-    over the frames (robust to arms raised above the head, a crouch, a tucked jump).
-
-    One frame is not enough: on the jumps sessions frame 0 is in the air (toes 0.21-0.24 m up) and
-    its top read 0.15-0.17 m above the standing height. Over every 3rd frame of the four 60-frame
-    Cycles sessions and the demo walk the median reads 5-11 cm below the standing height (head top
-    of a moving person, pixel-centre sampling), the capsule test body 2 cm: :data:`HEIGHT_OFFSET`
-    is added.
-    """
-    readings = []
-    for f in frames:
-        obs = observer.observe(int(f), colour=False)
-        try:
-            centre = silhouette_centre(obs, observer.cameras)
-        except InputError:
-            continue
-        top = silhouette_edge_height(obs, observer.cameras, centre, "top")
-        bottom = silhouette_edge_height(obs, observer.cameras, centre, "bottom")
-        if top is None:
-            continue
-        readings.append(top - max(bottom if bottom is not None else 0.0, 0.0))
-    return float(np.median(readings)) if readings else None
-
-
 @dataclass
 class InitResult:
     """Outcome of :func:`initialise`."""
@@ -283,41 +334,98 @@ class InitResult:
     pose: np.ndarray
     stages: list[dict]
     offsets: np.ndarray | None = None  # (L, 3) landmark offsets fitted at the pose (with keypoints)
+    shape_fit: dict | None = None  # the multi-frame shape fit: frames, per-frame poses, rounds
 
 
-def initialise(
+@dataclass
+class FramePose:
+    """A frame's pose from the hierarchy (:func:`fit_pose`): ``stages`` as (name, energy, pose)."""
+
+    frame: int
+    pose: np.ndarray
+    energy: float
+    obs: FrameObservations
+    stages: list[tuple[str, float, np.ndarray]]
+    landmarks: np.ndarray | None = None  # (33, 3) triangulated, where the session has keypoints
+    seeded: bool = False  # the pose started from the landmarks
+
+
+def _with_keypoints(
+    lik: Likelihood,
+    obs: FrameObservations,
+    scene: Scene,
+    fp_keypoints,
+    frame: int,
+    cameras,
+    skeleton,
+    layers: int | None = None,
+) -> Likelihood:
+    """``lik`` plus the keypoint term (its registry weight) when the frame's pose was seeded."""
+    if fp_keypoints is None:
+        return lik
+    xy, vis = fp_keypoints.frame(frame)
+    kp = make_likelihood("keypoints", obs, scene, layers=layers, xy=xy, visibility=vis, cameras=cameras,
+                         skeleton=skeleton)  # fmt: skip
+    return WeightedSum([(1.0, lik), (LIKELIHOODS["keypoints"].weight, kp)])
+
+
+def whole_pose(
+    lik: Likelihood,
+    start: np.ndarray,
+    bounds: Bounds,
+    skeleton,
+    *,
+    evals: int,
+    restarts: int,
+    sigma: float,
+    popsize: int,
+    rng: np.random.Generator,
+    sigma_root: float = 0.03,
+) -> tuple[np.ndarray, float]:
+    """CMA-ES (Alg. 8) over the whole pose from ``start``, ``restarts`` runs; the best wins (stage 5).
+
+    The stages of the hierarchy fit a few DOFs at a time with the others held, which leaves couplings
+    out of reach (the pelvis placed while the legs were straight, a swinging leg whose thigh cannot
+    move back while its calf is straight); one search over all DOFs with a wide step (0.35 rad) and a
+    large population finds them (demo walk, frame 0: 96 -> 22 mm)."""
+    steps = np.array([sigma_root if d.name.startswith("root_t") else sigma for d in skeleton.dofs])
+    best = (float(lik(start[None])[0]), start)
+    for _ in range(restarts):
+        res = CMAES(popsize=popsize).run(lik, start, np.diag(steps**2), budget=evals, bounds=bounds, rng=rng)
+        if res.energy < best[0]:
+            best = (float(res.energy), res.x.copy())
+    return best[1], best[0]
+
+
+def fit_pose(
     observer: Observer,
     frame: int,
-    shape: ShapeModel,
-    config: InitConfig | None = None,
+    body: Body,
+    config: InitConfig,
+    rng: np.random.Generator,
     *,
-    snapshots: Path | None = None,
-    progress: Progress | None = None,
+    obs: FrameObservations | None = None,
     keypoints: SessionKeypoints | None = None,
-) -> InitResult:
-    """Fit shape and pose to one frame by the hierarchy of the module docstring (seeded by the
-    session's 2D landmarks when ``keypoints`` is given)."""
-    config = config or InitConfig()
-    obs = observer.observe(frame, colour=False)
+    height: float | None = None,
+    refine_restarts: int | None = None,
+    on_stage: Callable[[str, float, np.ndarray], None] | None = None,
+) -> FramePose:
+    """The pose of ``frame`` for ``body`` by stages 1-5 of the module docstring (seeded by the
+    session's 2D landmarks when ``keypoints`` is given). ``height``: the start standing height, to
+    start the root that far up when the silhouettes' top is above it (a performer in the air);
+    ``refine_restarts`` overrides the whole-pose stage's runs; ``on_stage(name, energy, pose)``
+    after every stage; ``obs`` the frame's silhouettes (default ``observer``'s)."""
+    obs = observer.observe(frame, colour=False) if obs is None else obs
     cams = observer.cameras
     full_cams = observer.session.cameras
     landmarks = frame_landmarks(keypoints, full_cams, frame) if keypoints is not None else None
-    images = observer.images(frame) if snapshots is not None else None
-    features = shape.start.copy()
     centre = silhouette_centre(obs, cams)
     lift = 0.0
-    if "height" in shape.names:
-        # start the shape from the height the silhouettes show over the first frames
-        n = observer.session.n_frames
-        height = apparent_height(observer, range(frame, min(n, frame + HEIGHT_FRAMES), 3))
-        if height is not None:
-            k = shape.names.index("height")
-            features[k] = float(np.clip(height + HEIGHT_OFFSET, shape.lower[k], shape.upper[k]))
-            top = silhouette_edge_height(obs, cams, centre, "top")
-            if top is not None:
-                # a performer in the air at the fitted frame: start the root that far up
-                lift = max(0.0, top + HEIGHT_OFFSET - features[k])
-    body = shape.make(features)
+    if height is not None:
+        top = silhouette_edge_height(obs, cams, centre, "top")
+        if top is not None:
+            # a performer in the air: start the root that far up (the top reads a few cm low)
+            lift = max(0.0, top - height)
     sk = body.skeleton
     limits = load_joint_limits(sk)
     bounds = Bounds(limits.lower, limits.upper)
@@ -330,25 +438,21 @@ def initialise(
             log.warning("frame %d: the hips are not triangulated; initialising from silhouettes only", frame)
         else:
             pose = seeded[0]
-            log.info("init: pose seeded from the landmarks (RMS %.0f mm)", 1000 * seeded[1])
-    rng = np.random.default_rng(config.seed)
-    stages: list[dict] = []
+            log.info("init: frame %d: pose seeded from the landmarks (RMS %.0f mm)", frame, 1000 * seeded[1])
+    kp_source = keypoints if seeded is not None else None
+    stages: list[tuple[str, float, np.ndarray]] = []
     dof = {d.name: i for i, d in enumerate(sk.dofs)}
 
-    def with_keypoints(lik: Likelihood, scene: Scene, layers: int | None = None) -> Likelihood:
-        """``lik`` plus the keypoint term (its registry weight) when the session has landmarks."""
-        if seeded is None:
-            return lik
-        xy, vis = keypoints.frame(frame)
-        kp = make_likelihood("keypoints", obs, scene, layers=layers, xy=xy, visibility=vis, cameras=full_cams,
-                             skeleton=body.skeleton)  # fmt: skip
-        return WeightedSum([(1.0, lik), (LIKELIHOODS["keypoints"].weight, kp)])
+    def done(name: str, p: np.ndarray, e: float) -> None:
+        stages.append((name, float(e), p.copy()))
+        if on_stage is not None:
+            on_stage(name, float(e), p)
 
     def pose_stage(start: np.ndarray, active: list[int], sigma: np.ndarray) -> tuple[np.ndarray, float]:
         """CMA-Annealing over the ``active`` DOFs of ``start``, the other DOFs held."""
         scene = Scene(body.pose_vertices, cams, body.mesh.faces, cull_backfaces=body.mesh.is_closed)
-        lik = with_keypoints(make_likelihood("silhouette", obs, scene, layers=config.layers), scene,
-                             config.layers)  # fmt: skip
+        lik = _with_keypoints(make_likelihood("silhouette", obs, scene, layers=config.layers), obs, scene,
+                              kp_source, frame, full_cams, sk, config.layers)  # fmt: skip
         act = np.array(active)
 
         def energy_of(x: np.ndarray) -> np.ndarray:
@@ -371,74 +475,6 @@ def initialise(
         lik.set_layer(config.layers - 1)
         return out, float(lik(out[None])[0])
 
-    def whole_pose_stage(start: np.ndarray) -> tuple[np.ndarray, float]:
-        """CMA-ES (Alg. 8) over the whole pose on the XOR energy, from ``start``, with restarts; the
-        best run wins. The stages above fit a few DOFs at a time with the others held, which leaves
-        couplings out of reach (the pelvis placed while the legs were straight, a swinging leg whose
-        thigh cannot move back while its calf is straight); one search over all DOFs with a wide
-        step (0.35 rad) and a large population finds them (demo walk, frame 0: 96 -> 22 mm)."""
-        scene = Scene(body.pose_vertices, cams, body.mesh.faces, cull_backfaces=body.mesh.is_closed)
-        lik = with_keypoints(make_likelihood(config.fit_energy, obs, scene), scene)
-        lik.set_layer(config.layers - 1)
-        sigma = np.array([0.03 if d.name.startswith("root_t") else config.refine_sigma for d in sk.dofs])
-        best = (float(lik(start[None])[0]), start)
-        for _ in range(config.refine_restarts):
-            res = CMAES(popsize=config.refine_popsize).run(
-                lik, start, np.diag(sigma**2), budget=config.refine_evals, bounds=bounds, rng=rng
-            )
-            if res.energy < best[0]:
-                best = (float(res.energy), res.x.copy())
-        return best[1], best[0]
-
-    def shape_stage(name: str, pose_active: list[int], pose_sigma: float) -> None:
-        nonlocal body, features, pose
-        # the XOR by default (module docstring): the relaxed coverage term favours large bodies; the
-        # XOR favoured smaller ones (-9 cm on the capsule test) only while the limbs were imperfect
-        scene = Scene(body.pose_vertices, cams, body.mesh.faces, cull_backfaces=body.mesh.is_closed)
-        lik = make_likelihood(config.fit_energy, obs, scene, layers=config.shape_layers)
-        k = len(features)
-        act = np.array(pose_active, dtype=int)
-        lo = np.concatenate([shape.lower, bounds.lower[act]])
-        hi = np.concatenate([shape.upper, bounds.upper[act]])
-
-        def energy_of(x: np.ndarray) -> np.ndarray:
-            out = np.empty(len(x))
-            for i, row in enumerate(x):
-                b = shape.make(row[:k])
-                p = pose.copy()
-                p[act] = row[k:]
-                screen = project_vertices(b.pose_vertices(p[None]), cams)
-                out[i] = lik.energy_from_screen(screen)[0]
-            return out
-
-        span = shape.upper - shape.lower
-        sigma = np.concatenate([0.15 * span, np.full(len(act), pose_sigma)])
-        x0 = np.concatenate([features, pose[act]])
-        res = CMAAnnealing.first_version(config.shape_particles).run(
-            LayeredEnergy(_Adapter(energy_of, lik)), x0, np.diag(sigma**2),
-            budget=config.shape_particles * config.shape_layers, bounds=Bounds(lo, hi), rng=rng,
-        )  # fmt: skip
-        features = res.x[:k]
-        pose = pose.copy()
-        pose[act] = res.x[k:]
-        body = shape.make(features)
-        _finish(name, res.energy)
-
-    def _finish(name: str, energy: float) -> None:
-        stages.append(
-            {
-                "stage": name,
-                "energy": float(energy),
-                "features": dict(zip(shape.names, map(float, features), strict=True)),
-            }
-        )
-        log.info("init stage %-22s energy %.4f", name, energy)
-        if snapshots is not None and images is not None:
-            verts = body.pose_vertices(pose[None])[0]
-            sheet = contour_overlay(images, model_silhouettes(verts, body.mesh.faces, cams), obs.masks)
-            write_png(snapshots / f"{len(stages):02d}_{name}.png", sheet)
-        report(progress, len(stages), n_stages, name)
-
     root_t = [dof["root_tx"], dof["root_ty"], dof["root_tz"]]
     root_r = [dof["root_yaw"], dof["root_pitch"], dof["root_roll"]]
     groups3 = [
@@ -446,11 +482,9 @@ def initialise(
         for p in ("neck", "l_shoulder", "r_shoulder", "l_hip", "r_hip")
     ]
     hinges = [dof[n] for n in ("l_elbow_flexion", "r_elbow_flexion", "l_knee_flexion", "r_knee_flexion")]
-    refine = int(config.refine_evals > 0)
-    n_stages = 2 + len(groups3) + 1 + refine + ((2 + refine) if config.fit_shape else 0)
 
     pose, e = pose_stage(pose, root_t, np.array([0.15, 0.15, 0.08]))
-    _finish("torso_translation", e)
+    done("torso_translation", pose, e)
     # Silhouettes leave the heading ambiguous (front / back with the legs swapped): fit the torso
     # from four headings, then the limbs for the two best distinct ones, and keep the better.
     travel = travel_direction(observer, frame) if seeded is None else None
@@ -483,22 +517,193 @@ def initialise(
         results.append(steps)
     for name, p, e in _pick_heading(results, travel, sk):
         pose = p
-        _finish(name, e)
+        done(name, pose, e)
     if config.refine_evals > 0:
-        pose, e = whole_pose_stage(pose)
-        _finish("whole_pose", e)
+        scene = Scene(body.pose_vertices, cams, body.mesh.faces, cull_backfaces=body.mesh.is_closed)
+        lik = _with_keypoints(make_likelihood(config.fit_energy, obs, scene), obs, scene, kp_source, frame,
+                              full_cams, sk)  # fmt: skip
+        lik.set_layer(config.layers - 1)
+        pose, e = whole_pose(
+            lik, pose, bounds, sk, evals=config.refine_evals, popsize=config.refine_popsize, rng=rng,
+            restarts=config.refine_restarts if refine_restarts is None else refine_restarts,
+            sigma=config.refine_sigma,
+        )  # fmt: skip
+        done("whole_pose", pose, e)
+    return FramePose(frame, pose, stages[-1][1], obs, stages, landmarks, seeded is not None)
+
+
+def pose_stage_names(config: InitConfig) -> list[str]:
+    """Names of the stages :func:`fit_pose` reports, in order."""
+    names = ["torso_translation", "torso_rotation", "neck", "l_shoulder", "r_shoulder", "l_hip", "r_hip",
+             "forearms_calves"]  # fmt: skip
+    return names + (["whole_pose"] if config.refine_evals > 0 else [])
+
+
+def _surveys(shape: ShapeModel, config: InitConfig) -> bool:
+    """Whether :func:`initialise` surveys the take (for the shape frames or the start height)."""
+    return "height" in shape.names or (config.fit_shape and config.shape_frames > 1)
+
+
+def initialise(
+    observer: Observer,
+    frame: int,
+    shape: ShapeModel,
+    config: InitConfig | None = None,
+    *,
+    snapshots: Path | None = None,
+    progress: Progress | None = None,
+    keypoints: SessionKeypoints | None = None,
+) -> InitResult:
+    """Fit shape and pose to ``frame`` by the hierarchy of the module docstring, the shape over
+    ``config.shape_frames`` frames of the take (:mod:`pipeline.track.shape_fit`); seeded by the
+    session's 2D landmarks when ``keypoints`` is given."""
+    config = config or InitConfig()
+    cams = observer.cameras
+    full_cams = observer.session.cameras
+    silhouette_centre(observer.observe(frame, colour=False), cams)  # the fitted frame must be seen
+    frames = [frame]
+    start = shape.start.copy()
+    start_h = None
+    chosen_by = "the fitted frame"
+    if _surveys(shape, config):
+        n = observer.session.n_frames
+        sv = survey(observer, candidate_frames(usable_frames(observer), frame))
+        if "height" in shape.names:
+            start_h = start_height(sv.heights)
+            if start_h is not None:
+                k = shape.names.index("height")
+                start[k] = float(np.clip(start_h, shape.lower[k], shape.upper[k]))
+        if config.fit_shape and config.shape_frames > 1:
+            frames = choose_frames(sv.frames, sv.descriptors, frame, config.shape_frames, span=n - 1)
+            chosen_by = f"farthest-point over {len(sv.frames)} surveyed frames"
+    log.info("init: shape frames %s (%s), start height %s", frames, chosen_by,
+             "-" if start_h is None else f"{start_h:.3f} m")  # fmt: skip
+    features = start.copy()
+    body = shape.make(features)
+    rng = np.random.default_rng(config.seed)
+    stages: list[dict] = []
+    per_pose = pose_stage_names(config)
+    rounds = config.shape_rounds if config.fit_shape else 0
+    n_stages = len(frames) * len(per_pose) + rounds
+    done = [0]
+    images = observer.images(frame) if snapshots is not None else None
+
+    def sheet(f: int, obs: FrameObservations, p: np.ndarray, imgs=None) -> np.ndarray:
+        verts = body.pose_vertices(p[None])[0]
+        imgs = observer.images(f) if imgs is None else imgs
+        return contour_overlay(imgs, model_silhouettes(verts, body.mesh.faces, cams), obs.masks)
+
+    def tick(name: str) -> None:
+        done[0] += 1
+        report(progress, done[0], n_stages, name)
+
+    def record(name: str, energy: float, p: np.ndarray, obs: FrameObservations) -> None:
+        """A stage of the fitted frame: summary entry, snapshot, log."""
+        stages.append(
+            {
+                "stage": name,
+                "energy": float(energy),
+                "features": dict(zip(shape.names, map(float, features), strict=True)),
+            }
+        )
+        log.info("init stage %-22s energy %.4f", name, energy)
+        if snapshots is not None and images is not None:
+            write_png(snapshots / f"{len(stages):02d}_{name}.png", sheet(frame, obs, p, images))
+
+    fits: list[FramePose] = []
+    # the shape needs silhouettes that are not inflated, and its few frames afford finer ones
+    sharp = SharpSilhouettes(observer) if config.fit_shape else None
+    for i, f in enumerate(frames):
+        obs_f = sharp.observe(f) if sharp is not None else observer.observe(f, colour=False)
+
+        def on_stage(name: str, e: float, p: np.ndarray, i=i, obs_f=obs_f) -> None:
+            if i == 0:
+                record(name, e, p, obs_f)
+            tick(name if i == 0 else f"frame {frames[i]}: {name}")
+
+        # the fitted frame gets the whole-pose stage's restarts; the others one run (the shape
+        # rounds refine every frame's pose again)
+        fits.append(fit_pose(observer, f, body, config, rng, obs=obs_f, keypoints=keypoints, height=start_h,
+                             refine_restarts=None if i == 0 else 1, on_stage=on_stage))  # fmt: skip
+    poses = np.stack([fp.pose for fp in fits])
+    shape_record = None
     if config.fit_shape:
-        shape_stage("shape", root_t, 0.02)
-        if config.refine_evals > 0:
-            pose, e = whole_pose_stage(pose)
-            _finish("whole_pose_2", e)
-        all_pose = list(range(sk.n_dofs))
-        shape_stage("shape_and_pose", all_pose, 0.04)
+        sk = body.skeleton
+        tz = sk.dof_index("root_tz")
+        liks = []
+        for fp in fits:
+            scene = Scene(body.pose_vertices, cams, body.mesh.faces, cull_backfaces=body.mesh.is_closed)
+            # the XOR (module docstring): the relaxed coverage term favours large bodies
+            lik = make_likelihood(config.fit_energy, fp.obs, scene)
+            lik.set_layer(config.layers - 1)
+            liks.append(lik)
+        energy = JointShapeEnergy(shape, liks, cams, poses, tz)
+        shape_dir = snapshots / "shape" if snapshots is not None else None
+        if shape_dir is not None:
+            shape_dir.mkdir(parents=True, exist_ok=True)
+
+        def refine(k: int, new_body: Body, p: np.ndarray) -> tuple[np.ndarray, float]:
+            fp = fits[k]
+            limits = load_joint_limits(new_body.skeleton)
+            scene = Scene(
+                new_body.pose_vertices, cams, new_body.mesh.faces, cull_backfaces=new_body.mesh.is_closed
+            )
+            kp = keypoints if fp.seeded else None
+            lik = _with_keypoints(make_likelihood(config.fit_energy, fp.obs, scene), fp.obs, scene, kp,
+                                  fp.frame, full_cams, new_body.skeleton)  # fmt: skip
+            lik.set_layer(config.layers - 1)
+            if config.shape_pose_evals == 0:
+                return p, float(lik(p[None])[0])
+            return whole_pose(
+                lik, p, Bounds(limits.lower, limits.upper), new_body.skeleton, evals=config.shape_pose_evals,
+                restarts=1, sigma=config.refine_sigma, popsize=config.refine_popsize, rng=rng,
+            )  # fmt: skip
+
+        def on_round(r: int, feats: np.ndarray, ps: np.ndarray, per_frame: np.ndarray) -> None:
+            nonlocal body, features
+            features = feats
+            body = shape.make(features)
+            record(f"shape_{r}", float(per_frame[0]), ps[0], fits[0].obs)
+            if shape_dir is not None:
+                for k, fp in enumerate(fits):
+                    write_png(shape_dir / f"round{r}_frame{fp.frame:06d}.png", sheet(fp.frame, fp.obs, ps[k]))
+            tick(f"shape round {r}")
+
+        settings = ShapeFitSettings(
+            rounds=config.shape_rounds, evals=config.shape_evals, probe=config.shape_probe
+        )
+        features, poses, rounds_rec = fit_shape(energy, features, settings, rng, refine, on_round)
         body = shape.make(features)
+        shape_record = {
+            "frames": [int(f) for f in frames],
+            "chosen_by": chosen_by,
+            "start_height_m": start_h,
+            "start_features": dict(zip(shape.names, map(float, start), strict=True)),
+            "per_frame": [
+                {
+                    "frame": int(fp.frame),
+                    "seeded": fp.seeded,
+                    "pose_energy": fp.energy,
+                    "energy": float(rounds_rec[-1]["per_frame"][k]),
+                    "pose": [float(x) for x in poses[k]],
+                }
+                for k, fp in enumerate(fits)
+            ],
+            "rounds": rounds_rec,
+            "settings": {
+                "rounds": config.shape_rounds,
+                "evals": config.shape_evals,
+                "pose_evals": config.shape_pose_evals,
+                "probe_m": config.shape_probe,
+            },
+        }
+    pose = poses[0]
     offsets = None
-    if landmarks is not None:
-        offsets = fit_offsets(pose[None], body.skeleton, landmarks[None])
-    return InitResult(body, features, pose, stages, offsets)
+    with_lm = [k for k, fp in enumerate(fits) if fp.landmarks is not None]
+    if with_lm:
+        # the landmark offsets from every shape frame with landmarks (one pose does not decide them)
+        offsets = fit_offsets(poses[with_lm], body.skeleton, np.stack([fits[k].landmarks for k in with_lm]))
+    return InitResult(body, features, pose, stages, offsets, shape_record)
 
 
 def travel_direction(
@@ -610,7 +815,14 @@ def run_init(
     observer = Observer(
         session, ObservationConfig(long_side=config.long_side, silhouettes=config.silhouettes)
     )
-    observer.check_frames([frame])  # its masks, where they are used
+    # the frames the shape and its start are read from, surveyed across the take
+    surveyed = candidate_frames(usable_frames(observer), frame) if _surveys(shape, config) else [frame]
+    observer.check_frames(surveyed)  # their masks, where they are used
+    if all(src.kind == "images" for src in session.sources):
+        for f in surveyed:
+            session.check_frames(f, f + 1)
+    else:
+        session.check_frames(0, max(surveyed) + 1)
     anchor_frames = plan_candidates(observer, anchor, frame) if anchor is not None else []
     if anchor_frames:
         session.check_frames(min(anchor_frames), max(anchor_frames) + 1)
@@ -634,13 +846,13 @@ def run_init(
             shape.save(result.body, result.features, result.pose, out)
         if result.offsets is not None:
             save_offsets(out, result.offsets)
-        verts = result.body.mesh.vertices
         summary = {
             "frame": frame,
             "body": body,
             "features": dict(zip(shape.names, map(float, result.features), strict=True)),
-            "standing_height_m": float(verts[:, 2].max() - verts[:, 2].min()),
+            "standing_height_m": shape.standing_height(result.body, result.features),
             "stages": result.stages,
+            "shape_fit": result.shape_fit,
             "silhouettes": observer.silhouette_report(),
             "landmarks": keypoints is not None,
         }
