@@ -26,16 +26,20 @@ FALLBACK_OPTIMISERS: tuple[tuple[str, str, str], ...] = (
 )
 # the likelihood names, in the registry's order (the first is the default)
 FALLBACK_LIKELIHOODS: tuple[str, ...] = (
-    "silhouette", "xor", "colour", "ciede2000", "mi", "gradual", "compressive", "keypoints",
+    "silhouette", "xor", "colour", "ciede2000", "cie94", "mi", "gradual", "compressive", "compressive_single",
+    "keypoints",
 )  # fmt: skip
 LIKELIHOOD_LABELS = {
     "silhouette": ("Silhouette", "relaxed silhouette overlap (fast marching distance maps)"),
     "xor": ("Silhouette XOR", "pixels where the model and the observed silhouettes differ"),
     "colour": ("Colour (Lab)", "CIELab colour distance to the textured model"),
     "ciede2000": ("Colour (CIEDE2000)", "CIEDE2000 colour difference to the textured model"),
+    "cie94": ("Colour (CIE94)", "CIE94 colour difference to the textured model"),
     "mi": ("Mutual Information", "mutual information of model and image colours"),
     "gradual": ("Gradual Sampling", "silhouette energy on pixel samples growing over the layers"),
     "compressive": ("Compressive", "compressive (random projection) evaluation of wavelet features"),
+    "compressive_single": ("Compressive, single level",
+                           "compressive evaluation with one sparsity at every layer"),
     "keypoints": ("2D Keypoints", "robust reprojection error against the landmarks of mocap segment"),
 }
 

@@ -93,6 +93,18 @@ def test_schedule_follows_thesis_levels():
         cs.CompressiveSchedule(ks=(5, 3))
 
 
+def test_single_level_is_the_thesis_k_and_m():
+    # 7.3.2: M = (4 + 2 beta) / (sigma^2/2 + sigma^3/3) ln(#Q) with #Q = 2521260, sigma 0.1, beta 1
+    assert cs.THESIS_SINGLE_M == 16583
+    s = cs.single_level(layers=10)
+    n = 512 * 256
+    assert {s.k(m, n, 320 * 240) for m in range(10)} == {30000}
+    assert {s.m(m, n, 320 * 240) for m in range(10)} == {16583}
+    assert s.m(0, n, 100 * 80) == 100 * 80  # never more measurements than pixels
+    with pytest.raises(InputError, match="m_fixed"):
+        cs.CompressiveSchedule(m_fixed=0)
+
+
 def test_compressive_energy_minimum_at_alignment():
     h, w = 64, 64
     yy, xx = np.mgrid[:h, :w]

@@ -33,9 +33,11 @@ def _all(scene, obs):
         "silhouette": L.RelaxedSilhouette(obs, scene),
         "colour": L.ColourLab(obs, scene),
         "ciede2000": L.ColourDeltaE(obs, scene, n_samples=800),
+        "cie94": L.ColourCIE94(obs, scene, n_samples=800),
         "mi": L.MutualInformationLikelihood(obs, scene),
         "gradual": L.GradualSampling(obs, scene),
         "compressive": L.CompressiveLikelihood(obs, scene),
+        "compressive_single": L.CompressiveSingleLevel(obs, scene),
     }
 
 
@@ -47,7 +49,7 @@ def test_energies_batched_and_zero_at_truth(frame):
         e = lik(poses)
         assert e.shape == (2,), name
         assert e[0] < e[1], name
-    for name in ("xor", "colour", "ciede2000", "compressive"):
+    for name in ("xor", "colour", "ciede2000", "cie94", "compressive", "compressive_single"):
         assert liks[name](true)[0] == pytest.approx(0.0, abs=1e-5), name
 
 
@@ -186,5 +188,12 @@ def test_make_likelihood_layers(frame):
     comp.set_layer(3)
     assert comp.schedule.level(3) == 3 and isinstance(comp.phi, L.cs.SparseSignMeasurement)
     assert L.make_likelihood("gradual", obs, scene, layers=4).config.layers == 4
+    single = L.make_likelihood("compressive_single", obs, scene, layers=4)
+    ms = []
+    for layer in range(4):
+        single.set_layer(layer)
+        ms.append((single.k, single.m))
+    assert len(set(ms)) == 1 and ms[0][1] == min(SIZE[0] * SIZE[1], L.cs.THESIS_SINGLE_M)
+    assert single.schedule.layers == 4
     with pytest.raises(InputError, match="layers"):
         L.make_likelihood("silhouette", obs, scene, layers=0)

@@ -5,10 +5,13 @@ Configurations (thesis chapters 5-7, in the order the issue lists them):
 - ``apf_silhouette``       annealed particle filter (Alg. 5), relaxed silhouettes (6.1);
 - ``cma_silhouette``       CMA-Annealing (Alg. 9 as written), relaxed silhouettes;
 - ``cma1_silhouette``      CMA-Annealing as first read (``cma_annealing_first``), relaxed silhouettes;
+- ``cma_lab``              + colour: L2 in CIELab over the support (6.2.1);
+- ``cma_cie94``            + colour: CIE94 at sampled pixels (6.2);
 - ``cma_colour``           + colour: CIEDE2000 at sampled pixels (6.2);
 - ``cma_colour_mi``        + mutual information (6.3);
 - ``cma_gradual``          silhouettes + colour by gradual sampling (6.4);
-- ``cma_compressive``      + compressive evaluation (7.3).
+- ``cma_compressive``      + compressive evaluation (7.3), multilevel (eq. 7.3.6, K = 2805 ... 30000);
+- ``cma_compressive1``     + compressive evaluation, single level (eq. 7.3.4, K = 30000, M = 16583).
 
 The ``cmaes_*`` configurations are the same likelihoods with CMA-ES (Alg. 8) as the per-frame
 optimiser, the tracker's default since it tracks better than CMA-Annealing at the same budget.
@@ -61,15 +64,21 @@ CONFIGS: dict[str, dict] = {
     "apf_silhouette": {"optimiser": "apf", "likelihoods": ("silhouette",)},
     "cma_silhouette": {"optimiser": "cma_annealing", "likelihoods": ("silhouette",)},
     "cma1_silhouette": {"optimiser": "cma_annealing_first", "likelihoods": ("silhouette",)},
+    "cma_lab": {"optimiser": "cma_annealing", "likelihoods": ("silhouette", "colour")},
+    "cma_cie94": {"optimiser": "cma_annealing", "likelihoods": ("silhouette", "cie94")},
     "cma_colour": {"optimiser": "cma_annealing", "likelihoods": ("silhouette", "ciede2000")},
     "cma_colour_mi": {"optimiser": "cma_annealing", "likelihoods": ("silhouette", "ciede2000", "mi")},
     "cma_gradual": {"optimiser": "cma_annealing", "likelihoods": ("gradual", "ciede2000")},
     "cma_compressive": {"optimiser": "cma_annealing", "likelihoods": ("silhouette", "compressive")},
+    "cma_compressive1": {"optimiser": "cma_annealing", "likelihoods": ("silhouette", "compressive_single")},
     "cmaes_silhouette": {"optimiser": "cmaes", "likelihoods": ("silhouette",)},
+    "cmaes_lab": {"optimiser": "cmaes", "likelihoods": ("silhouette", "colour")},
+    "cmaes_cie94": {"optimiser": "cmaes", "likelihoods": ("silhouette", "cie94")},
     "cmaes_colour": {"optimiser": "cmaes", "likelihoods": ("silhouette", "ciede2000")},
     "cmaes_colour_mi": {"optimiser": "cmaes", "likelihoods": ("silhouette", "ciede2000", "mi")},
     "cmaes_gradual": {"optimiser": "cmaes", "likelihoods": ("gradual", "ciede2000")},
     "cmaes_compressive": {"optimiser": "cmaes", "likelihoods": ("silhouette", "compressive")},
+    "cmaes_compressive1": {"optimiser": "cmaes", "likelihoods": ("silhouette", "compressive_single")},
 }
 CONFIGS = {name: {**kw, **THESIS_EVIDENCE} for name, kw in CONFIGS.items()}
 CONFIGS["cmaes_silhouette_keypoints"] = {

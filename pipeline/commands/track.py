@@ -24,8 +24,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--likelihood",
         default="silhouette",
-        help="silhouette|xor|colour|ciede2000|mi|gradual|compressive|keypoints, combinable with + "
-        "(default silhouette; keypoints needs SESSION/keypoints/ from mocap segment)",
+        help="silhouette|xor|colour|ciede2000|cie94|mi|gradual|compressive|compressive_single|keypoints, "
+        "combinable with + (default silhouette; keypoints needs SESSION/keypoints/ from mocap segment)",
     )
     parser.add_argument(
         "--no-reinit", action="store_true",

@@ -60,6 +60,11 @@ WAVELET = "haar"
 LEVELS = 8
 THESIS_KS = (2805, 4345, 12086, 30000)
 THESIS_PIXELS = 320 * 240
+# Single-level evaluation (7.3.2): the thesis' M for #Q = 2521260 measured images, sigma = 0.1,
+# beta = 1, M = (4 + 2 beta) / (sigma^2/2 + sigma^3/3) ln(#Q) = 16583 (its Lemma 7.3.2, as printed),
+# with K the largest of its levels at every layer.
+THESIS_SINGLE_M = math.ceil((4 + 2 * 1.0) / (0.1**2 / 2 + 0.1**3 / 3) * math.log(2521260))
+THESIS_SINGLE_K = 30000
 
 
 # ------------------------------------------------------------------------------------------------
@@ -541,18 +546,23 @@ class CompressiveSchedule:
     scale_to_image : scale ``K`` by (our pixel count) / (320 x 240).
     c : constant of ``M = C K ln(P/K)`` (1 by default: 37 % of the pixels at the last level, as in
         the thesis' 30000 of 76800 coefficients).
+    m_fixed : a fixed number of measurements at every layer instead (the single-level evaluation:
+        :func:`single_level`), clipped to the pixel count ``P``.
     """
 
     ks: tuple[int, ...] = THESIS_KS
     layers: int = 10
     scale_to_image: bool = True
     c: float = 1.0
+    m_fixed: int | None = None
 
     def __post_init__(self) -> None:
         if not self.ks or any(k < 1 for k in self.ks) or list(self.ks) != sorted(self.ks):
             raise InputError(f"expected increasing positive sparsities, got {self.ks!r}", field="ks")
         if not (isinstance(self.layers, int) and self.layers >= 1):
             raise InputError(f"must be an int >= 1, got {self.layers!r}", field="layers")
+        if self.m_fixed is not None and not (isinstance(self.m_fixed, int) and self.m_fixed >= 1):
+            raise InputError(f"must be an int >= 1, got {self.m_fixed!r}", field="m_fixed")
 
     def level(self, layer: int) -> int:
         layer = min(max(layer, 0), self.layers - 1)
@@ -573,8 +583,16 @@ class CompressiveSchedule:
         the bound; the result is clipped to ``[1, n]``.
         """
         p = n if pixels is None else min(int(pixels), n)
+        if self.m_fixed is not None:  # the JL bound does not grow with the image; never beyond P
+            return min(p, self.m_fixed)
         k = min(self.k(layer, n, pixels), p)
         return min(n, sparse_measurements(k, p, self.c))
+
+
+def single_level(layers: int = 10) -> CompressiveSchedule:
+    """The thesis' single-level evaluation (eq. 7.3.4 alone): ``K = 30000`` (scaled to the image like
+    the multilevel levels) and ``M = 16583`` at every layer."""
+    return CompressiveSchedule(ks=(THESIS_SINGLE_K,), layers=layers, m_fixed=THESIS_SINGLE_M)
 
 
 def difference_image(lab: np.ndarray, background_lab: np.ndarray, channel: str = "L") -> np.ndarray:

@@ -25,6 +25,8 @@ names of ``mocap track --likelihood``):
 - ``gradual``     :class:`GradualSampling`: silhouette XOR (optionally + colour) on the gradual
   sample sets (Alg. 12);
 - ``compressive`` :class:`CompressiveLikelihood`: eq. 7.3.4 with the multilevel schedule 7.3.6;
+- ``compressive_single``: the same, single level (``K`` and ``M`` fixed, :func:`compressive.single_level`);
+- ``cie94``       :class:`ColourDeltaE` with the CIE94 difference instead of CIEDE2000;
 - ``keypoints``   :class:`KeypointReprojection`: robust (Geman-McClure), visibility-weighted
   reprojection error of the model's landmark points against the observed 2D landmarks (#15);
 - :class:`WeightedSum`: ``sum_i w_i E_i``, sharing one scene;
@@ -583,15 +585,34 @@ class LikelihoodEntry:
     keypoints: bool = False
 
 
+class ColourCIE94(ColourDeltaE):
+    """:class:`ColourDeltaE` with the CIE94 difference (6.2: the thesis compares Lab, CIE94, CIEDE2000)."""
+
+    def __init__(self, obs: FrameObservations, scene: Scene, n_samples: int | None = 2000,
+                 margin: float = 0.15, rng: np.random.Generator | int | None = 0) -> None:
+        super().__init__(obs, scene, "cie94", n_samples, margin, rng)
+
+
+class CompressiveSingleLevel(CompressiveLikelihood):
+    """:class:`CompressiveLikelihood` with the single-level schedule (7.3.2: K = 30000, M = 16583)."""
+
+    name = "compressive_single"
+
+    def __init__(self, obs: FrameObservations, scene: Scene, layers: int = 10, **kwargs: object) -> None:
+        super().__init__(obs, scene, schedule=cs.single_level(layers), **kwargs)  # type: ignore[arg-type]
+
+
 # The one table of likelihood names: ``mocap track --likelihood``, the add-on and the tracker read it.
 LIKELIHOODS: dict[str, LikelihoodEntry] = {
     "silhouette": LikelihoodEntry(RelaxedSilhouette),
     "xor": LikelihoodEntry(SilhouetteXOR),
     "colour": LikelihoodEntry(ColourLab, 1.0 / 400.0, colour=True),
     "ciede2000": LikelihoodEntry(ColourDeltaE, 1.0 / 20.0, colour=True),
+    "cie94": LikelihoodEntry(ColourCIE94, 1.0 / 20.0, colour=True),
     "mi": LikelihoodEntry(MutualInformationLikelihood, colour=True),
     "gradual": LikelihoodEntry(GradualSampling),
     "compressive": LikelihoodEntry(CompressiveLikelihood, colour=True),
+    "compressive_single": LikelihoodEntry(CompressiveSingleLevel, colour=True),
     # bounded per landmark (Geman-McClure). Measured on a 200x150 synthetic walk, 1 px landmark noise,
     # 200 poses around the truth (0.1 rad, 3 cm): the keypoint term rises 0.21-0.19 from the truth, the
     # relaxed silhouette 1.39 (before #12's silhouettes) / 1.74 (after). Weight 3 brings the two within
@@ -622,4 +643,6 @@ def make_likelihood(name: str, obs: FrameObservations, scene: Scene, layers: int
             kwargs["config"] = GradualConfig(layers=layers, blur_layers=min(3, max(layers - 1, 0)))
         elif cls is CompressiveLikelihood and "schedule" not in kwargs:
             kwargs["schedule"] = cs.CompressiveSchedule(layers=layers)
+        elif cls is CompressiveSingleLevel:
+            kwargs["layers"] = layers
     return cls(obs, scene, **kwargs)  # type: ignore[arg-type]
