@@ -243,10 +243,12 @@ def test_bad_shape_options_are_refused_before_any_work(walk, tmp_path, capsys, o
 
 @pytest.mark.slow
 def test_the_height_comes_out_of_the_fit(walk, tmp_path):
-    # a 1.90 m capsule performer, the capsule's start 1.75 m and no offset: the multi-frame fit
-    # finds the height; the summary records the frames, their energies, and per-frame snapshots
-    config = InitConfig(particles=20, layers=4, refine_evals=2000, refine_restarts=1, shape_frames=3,
-                        shape_rounds=2, shape_evals=120, shape_pose_evals=600, long_side=200)  # fmt: skip
+    # a 1.90 m capsule performer, no offset: the multi-frame fit finds the height; the summary records
+    # the frames, their energies, and per-frame snapshots. The poses need a real budget for the height
+    # to be seen: at 20 x 4 particles and 600 pose evaluations per frame the joint XOR stayed at 0.29 and
+    # its minimum sat at 1.83 m (4 rounds as 2); at this budget XOR 0.19 and 1.906 m (start 1.84 m)
+    config = InitConfig(particles=60, layers=6, refine_evals=6000, refine_restarts=1, shape_frames=3,
+                        shape_rounds=2, shape_evals=300, shape_pose_evals=3000, long_side=200)  # fmt: skip
     summary = run_init(walk, tmp_path / "subject", body="capsule", config=config)
     fit = summary["shape_fit"]
     assert abs(summary["standing_height_m"] - summary["true_height_m"]) < 0.015, summary["standing_height_m"]
