@@ -205,6 +205,18 @@ def test_config_registry():
         main(["bench", "track", "--configs", "triangulate_magic"])
 
 
+def test_bench_track_refuses_a_bad_anchor_before_any_work(walk, tmp_path, capsys):
+    root, _, _ = walk
+    s = view_of(root, tmp_path / "s")
+    work = tmp_path / "w"
+    args = ["bench", "track", "--sessions", str(s), "--frames", "4", "--work", str(work),
+            "--configs", "cmaes_silhouette", "--anchor", "sometimes"]  # fmt: skip
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "--anchor" in err and "sometimes" in err
+    assert not work.exists()
+
+
 def test_keypoint_configs_refuse_a_session_without_landmarks(walk, tmp_path, capsys):
     root, _, points = walk
     bare = view_of(root, tmp_path / "bare")

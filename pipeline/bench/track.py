@@ -121,6 +121,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--from-truth", action="store_true",
                         help="track from the true subject and first pose instead of mocap init")  # fmt: skip
+    parser.add_argument("--anchor", default="frame",
+                        help="mocap init --anchor: frame (default: track forwards from frame 0), auto (the "
+                        "best-initialised frame, tracked both ways from it) or a frame number")  # fmt: skip
     parser.add_argument("--silhouettes", choices=SILHOUETTE_CHOICES,
                         help="silhouette source of every configuration (default: each its own: "
                              "the thesis' ones background subtraction, the keypoint ones auto)")  # fmt: skip
@@ -141,14 +144,19 @@ def _make_sessions(work: Path, frames: int, size: tuple[int, int], seed: int) ->
     return out
 
 
-def _initialise(session: Path, work: Path, silhouettes: str, landmarks: bool) -> Path:
-    """``mocap init`` on frame 0 (MakeHuman shape space body) with the given evidence, cached in
-    ``WORK/init/<session>/<silhouettes>[+landmarks]``."""
+def _initialise(session: Path, work: Path, silhouettes: str, landmarks: bool, anchor: str = "frame") -> Path:
+    """``mocap init`` on frame 0 (MakeHuman shape space body) with the given evidence and ``--anchor``
+    (``frame``: none, tracking starts at frame 0), cached in
+    ``WORK/init/<session>/<silhouettes>[+landmarks][+anchor-<anchor>]``."""
+    from pipeline.track.anchor import parse_anchor
     from pipeline.track.init import InitConfig, run_init
 
-    out = work / "init" / session.name / (silhouettes + ("+landmarks" if landmarks else ""))
+    name = silhouettes + ("+landmarks" if landmarks else "")
+    name += "" if anchor == "frame" else f"+anchor-{anchor}"
+    out = work / "init" / session.name / name
     if not (out / "subject.json").is_file():
-        summary = run_init(session, out, config=InitConfig(silhouettes=silhouettes, landmarks=landmarks))
+        summary = run_init(session, out, config=InitConfig(silhouettes=silhouettes, landmarks=landmarks),
+                           anchor=parse_anchor(anchor))  # fmt: skip
         print(f"init {session.name} ({out.name}): standing height {summary['standing_height_m']:.3f} m "
               f"(true {summary.get('true_height_m', float('nan')):.3f} m)")  # fmt: skip
     return out
@@ -163,6 +171,9 @@ def _check(args: argparse.Namespace, sessions: list[Path]) -> None:
 
     if args.frames < 1:
         raise InputError(f"must be at least 1, got {args.frames}", field="--frames")
+    from pipeline.track.anchor import parse_anchor
+
+    parse_anchor(args.anchor)  # refused before any work
     needing = [n for n in args.configs if needs_landmarks(n)]
     for path in sessions:
         session = open_session(path)
@@ -201,7 +212,7 @@ def _summary(name: str, per_session: list[dict], args: argparse.Namespace) -> di
     means = np.array([r["mpjpe_mean_mm"] for r in done])
     stds = np.array([r["mpjpe_std_mm"] for r in done])
     all_done = bool(done) and len(done) == len(per_session)
-    start = "truth" if args.from_truth else "mocap init"
+    start = "truth" if args.from_truth else f"mocap init --anchor {args.anchor}"
     return {
         "config": name,
         "mpjpe_mean_mm": float(means.mean()) if all_done else None,
@@ -238,6 +249,10 @@ def run(args: argparse.Namespace) -> dict:
 
         raise InputError("needs --sessions with SESSION/keypoints/ (mocap segment): the sessions made here "
                          "have no landmarks", field="--configs")  # fmt: skip
+    else:
+        from pipeline.track.anchor import parse_anchor
+
+        parse_anchor(args.anchor)  # refused before any work
     tmp = None
     if args.work is None:
         tmp = tempfile.TemporaryDirectory()
@@ -270,7 +285,7 @@ def run(args: argparse.Namespace) -> dict:
                 if args.from_truth:
                     subject = session / "gt" / "subject"
                 else:
-                    subject = _initialise(session, work, cfg.silhouettes, uses_landmarks(name))
+                    subject = _initialise(session, work, cfg.silhouettes, uses_landmarks(name), args.anchor)
                 rep = track_session(session, subject, out, cfg, frames=frames)
                 ev, tot = rep.get("evaluation") or {}, rep["totals"]
                 seconds = tot["seconds_per_frame"]
