@@ -310,3 +310,28 @@ def test_a_lost_track_restarts_from_the_landmark_seed(walk):
         assert tracker.reinitialised == ([0] if reinit else [])
     # 40 evaluations only: the seed (about 20 mm) is refined a little on the silhouettes
     assert errors[True] < 0.12 and errors[True] < errors[False] / 3, errors
+
+
+def test_keypoint_errors_need_no_image(walk):
+    # the report's per-frame landmark distances: the same as the likelihood's on the frame's
+    # observations, and no frame is observed (read, subtracted, distance-mapped) again for them
+    root, session, body, poses = walk
+    observer = Observer(session, ObservationConfig(long_side=200))
+    kp = load_session_keypoints(root, session.cameras, session.n_frames)
+    tracker = Tracker(observer, body, TrackConfig(long_side=200), keypoints=kp)
+    rng = np.random.default_rng(5)
+    trial = poses[2][None] + rng.normal(0, 0.05, (3, poses.shape[1]))
+    obs = observer.observe(2, colour=False)
+    scene = Scene(body.pose_vertices, observer.cameras, tracker.faces, cull_backfaces=tracker.cull)
+    xy, vis = kp.frame(2)
+    lik = make_likelihood("keypoints", obs, scene, xy=xy, visibility=vis, cameras=session.cameras,
+                          skeleton=body.skeleton, offsets=tracker.offsets)  # fmt: skip
+    reference = lik.pixel_errors(trial)
+    calls = []
+    observe = observer.observe
+    observer.observe = lambda *a, **k: calls.append(a) or observe(*a, **k)
+    got = tracker.keypoint_errors(trial, 2)
+    assert calls == []
+    np.testing.assert_allclose(got, reference, equal_nan=True)
+    at_truth = tracker.keypoint_errors(poses[2][None], 2)
+    assert np.isfinite(got).sum() > 20 and np.nanmedian(got[0]) > np.nanmedian(at_truth)

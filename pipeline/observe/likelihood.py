@@ -412,6 +412,36 @@ class CompressiveLikelihood(_Synthesising):
         return out.mean(axis=1)
 
 
+def landmark_targets(xy: np.ndarray, visibility: np.ndarray,
+                     min_visibility: float = 0.3) -> tuple[np.ndarray, np.ndarray]:
+    """The observed landmarks the model's points are compared with: ``xy (Vw, 33, 2)`` and
+    ``visibility (Vw, 33)`` -> ``(Vw, L, 2)`` pixels and ``(Vw, L)`` weights (0: not used)."""
+    observed = np.asarray(xy, dtype=np.float64)[:, MODEL_INDICES]
+    vis = np.asarray(visibility, dtype=np.float64)[:, MODEL_INDICES]
+    w = np.where(np.isfinite(observed).all(-1), vis, 0.0)
+    return observed, np.where(w >= min_visibility, w, 0.0)
+
+
+def landmark_pixel_errors(poses: np.ndarray, observed: np.ndarray, weights: np.ndarray, cameras: Sequence,
+                          skeleton, offsets: np.ndarray) -> np.ndarray:
+    """(N, Vw, L) full-resolution pixel distances of the model's landmark points from ``observed``
+    (:func:`landmark_targets`), NaN where a landmark is not used or behind the camera. Needs no image:
+    the tracker's report computes it for every frame without observing the frames again."""
+    pts = model_points(_poses(poses), skeleton, offsets)  # (N, L, 3)
+    # a few points per view: the camera's numpy steps (world -> camera -> pixels); the parallel
+    # kernel of project_points costs more in thread start-up than in work here (14 ms a call)
+    out = []
+    for v, cam in enumerate(cameras):
+        local = cam.world_to_camera(pts)  # (N, L, 3)
+        px, depth = cam.camera_points_to_pixels(local), local[..., 2]
+        e = np.linalg.norm(px - np.nan_to_num(observed[v])[None], axis=-1)
+        e[(depth <= 0) | ~np.isfinite(e)] = np.nan
+        out.append(e)
+    err = np.stack(out, axis=1)  # (N, Vw, L)
+    err[:, weights <= 0] = np.nan
+    return err
+
+
 class KeypointReprojection(Likelihood):
     """Robust reprojection error of the model's landmark points against observed 2D landmarks.
 
@@ -455,9 +485,7 @@ class KeypointReprojection(Likelihood):
         self.skeleton = skeleton
         self.offsets = default_offsets(skeleton) if offsets is None else np.asarray(offsets, dtype=np.float64)
         self.cameras = list(cameras)
-        self.observed = xy[:, MODEL_INDICES]  # (Vw, L, 2)
-        w = np.where(np.isfinite(self.observed).all(-1), vis[:, MODEL_INDICES], 0.0)
-        self.weights = np.where(w >= min_visibility, w, 0.0)  # (Vw, L)
+        self.observed, self.weights = landmark_targets(xy, vis, min_visibility)  # (Vw, L, 2), (Vw, L)
         self.scale = np.array([float(np.hypot(*c.size)) for c in cameras])  # (Vw,) diagonals
         self.sigma, self.sigma_wide, self.wide_layers = float(sigma), float(sigma_wide), int(wide_layers)
         self.set_layer(0)
@@ -474,19 +502,8 @@ class KeypointReprojection(Likelihood):
 
     def pixel_errors(self, poses: np.ndarray) -> np.ndarray:
         """(N, Vw, L) distances in full-resolution pixels, NaN where a landmark is not used."""
-        pts = model_points(_poses(poses), self.skeleton, self.offsets)  # (N, L, 3)
-        # a few points per view: the camera's numpy steps (world -> camera -> pixels); the parallel
-        # kernel of project_points costs more in thread start-up than in work here (14 ms a call)
-        out = []
-        for v, cam in enumerate(self.cameras):
-            local = cam.world_to_camera(pts)  # (N, L, 3)
-            px, depth = cam.camera_points_to_pixels(local), local[..., 2]
-            e = np.linalg.norm(px - np.nan_to_num(self.observed[v])[None], axis=-1)
-            e[(depth <= 0) | ~np.isfinite(e)] = np.nan
-            out.append(e)
-        err = np.stack(out, axis=1)  # (N, Vw, L)
-        err[:, self.weights <= 0] = np.nan
-        return err
+        return landmark_pixel_errors(poses, self.observed, self.weights, self.cameras, self.skeleton,
+                                     self.offsets)  # fmt: skip
 
     def energy_of(self, poses: np.ndarray, screen: np.ndarray | None) -> np.ndarray:
         err = self.pixel_errors(poses)  # (N, Vw, L)

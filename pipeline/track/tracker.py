@@ -62,6 +62,8 @@ from pipeline.observe.likelihood import (
     KeypointReprojection,
     Likelihood,
     WeightedSum,
+    landmark_pixel_errors,
+    landmark_targets,
     make_likelihood,
 )
 from pipeline.observe.observations import Observer
@@ -391,15 +393,15 @@ class Tracker:
         return {"xy": xy, "visibility": vis, "cameras": self.observer.session.cameras,
                 "skeleton": self.body.skeleton, "offsets": self.offsets}
 
-    def keypoint_errors(self, poses: np.ndarray, frame: int, obs=None) -> np.ndarray:
-        """(N, Vw, L) full-resolution pixel distances of the model's landmark points (NaN: unused);
-        ``obs``: the frame's observations if at hand."""
-        obs = obs if obs is not None else self.observer.observe(frame, colour=False)
-        scene = Scene(self.body.pose_vertices, self.observer.cameras, self.faces, cull_backfaces=self.cull)
-        return KeypointReprojection(obs, scene, **self._keypoint_arguments(frame)).pixel_errors(poses)
+    def keypoint_errors(self, poses: np.ndarray, frame: int) -> np.ndarray:
+        """(N, Vw, L) full-resolution pixel distances of the model's landmark points (NaN: unused).
+        No image is read (the frame's landmarks and the cameras are all it takes)."""
+        a = self._keypoint_arguments(frame)
+        observed, weights = landmark_targets(a["xy"], a["visibility"])
+        return landmark_pixel_errors(poses, observed, weights, a["cameras"], a["skeleton"], a["offsets"])
 
-    def _lost(self, pose: np.ndarray, frame: int, energy: float, history: list[float], obs) -> bool:
-        err = self.keypoint_errors(pose[None], frame, obs)[0]
+    def _lost(self, pose: np.ndarray, frame: int, energy: float, history: list[float]) -> bool:
+        err = self.keypoint_errors(pose[None], frame)[0]
         diag = np.array([float(np.hypot(*c.size)) for c in self.observer.session.cameras])
         share = err / diag[:, None]
         if np.isfinite(share).sum() >= 6 and float(np.nanmedian(share)) > self.config.reinit_share:
@@ -511,7 +513,7 @@ class Tracker:
             again_from_seed = False
             history = [record.energy[k] for k in past]
             if (self.keypoints is not None and self.config.reinit
-                    and self._lost(est, f, e_final, history, lik.obs)):
+                    and self._lost(est, f, e_final, history)):
                 after = seq.state
                 seq.state = kept_state  # restart the frame, not the next one, from the seed
                 again = self._reinitialise(seq, f, est, e_final, lik)
