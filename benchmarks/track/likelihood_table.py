@@ -1,10 +1,15 @@
 #!/usr/bin/env python
-# Usage: python benchmarks/track/likelihood_table.py RESULT.json... [--json MERGED.json] > table.md
+# Usage: PYTHONPATH=<checkout> python benchmarks/track/likelihood_table.py RESULT.json|RUN.log... \
+#            [--work WORK] [--json MERGED.json] > table.md
 """The README's likelihood table (issue 16 item 2) from ``mocap bench track --json`` results: per
 configuration MPJPE mean +- std (max) on each session, the mean over the sessions, the frames over
 60 mm, the wall-clock seconds per frame and its ratio to ``cmaes_silhouette`` (the cheapest
 configuration) of the same series. A later file overrides an earlier one for the same configuration.
-``--json`` writes the merged records (per-frame errors included) to one file."""
+
+A run stopped before its end wrote no JSON: give its printed log instead (``RUN.log``, the rows
+``mocap bench track`` prints per session) and ``--work`` (its ``--work``), whose
+``out/<config>/<session>/joints.csv`` give the per-frame errors. ``--json`` writes the merged
+records (per-frame errors included) to one file."""
 
 import json
 import sys
@@ -25,21 +30,46 @@ LABELS = {
 }
 
 
-def load(paths: list[str]) -> dict[str, dict]:
+def from_log(path: Path, work: Path | None) -> list[dict]:
+    """Records from the rows of a ``mocap bench track`` log (config, session, mean +- std, max, s/frame)."""
+    from pipeline.bench.track import CONFIGS, _per_frame_mm
+
+    per: dict[str, list[dict]] = {}
+    for line in path.read_text().splitlines():
+        f = line.split()
+        if len(f) < 8 or f[0] not in CONFIGS or f[3] != "+-":
+            continue
+        row = {"session": f[1], "mpjpe_mean_mm": float(f[2]), "mpjpe_std_mm": float(f[4]),
+               "mpjpe_max_mm": float(f[5]), "s_per_frame": float(f[6])}  # fmt: skip
+        out = work / "out" / f[0] / f[1] if work is not None else None
+        if out is not None and (out / "report.json").is_file():
+            session = Path(json.loads((out / "report.json").read_text())["session"])
+            row["per_frame_mm"] = _per_frame_mm(out / "joints.csv", session)
+        per.setdefault(f[0], []).append(row)
+    return [{"config": name, "per_session": rows, "from_log": str(path),
+             "s_per_frame": float(np.mean([r["s_per_frame"] for r in rows]))}
+            for name, rows in per.items()]  # fmt: skip
+
+
+def load(paths: list[str], work: Path | None = None) -> dict[str, dict]:
     configs: dict[str, dict] = {}
     for p in paths:
-        for rec in json.loads(Path(p).read_text())["configs"]:
+        recs = from_log(Path(p), work) if p.endswith(".log") else json.loads(Path(p).read_text())["configs"]
+        for rec in recs:
             configs[rec["config"]] = rec
     return configs
 
 
 def main() -> None:
     args = sys.argv[1:]
-    out = None
+    out = work = None
     if "--json" in args:
         k = args.index("--json")
         out, args = args[k + 1], args[:k] + args[k + 2 :]
-    configs = load(args)
+    if "--work" in args:
+        k = args.index("--work")
+        work, args = Path(args[k + 1]), args[:k] + args[k + 2 :]
+    configs = load(args, work)
     if out:
         Path(out).write_text(json.dumps({"configs": list(configs.values())}, indent=1) + "\n")
     sessions = sorted({r["session"].split("_cycles")[0] for c in configs.values() for r in c["per_session"]},
