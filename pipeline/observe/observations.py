@@ -64,7 +64,7 @@ def silhouettes(images_lab: Sequence[np.ndarray], backgrounds_lab: Sequence[np.n
         classified.extend(views)
     out = []
     for c in views:
-        m = clean_mask(c.foreground, config)
+        m = clean_mask(c.foreground, config, plate=c.unchanged)
         out.append(smooth_silhouette(m, smooth_radius) if smooth_radius > 0 else m)
     return np.stack(out)
 

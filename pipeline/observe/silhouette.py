@@ -272,21 +272,32 @@ def _disc(radius: int) -> np.ndarray:
     return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
 
 
-def clean_mask(mask: np.ndarray, config: BackgroundConfig | None = None) -> np.ndarray:
-    """Morphological clean-up: opening, closing, small components removed, holes filled."""
+def clean_mask(mask: np.ndarray, config: BackgroundConfig | None = None,
+               plate: np.ndarray | None = None) -> np.ndarray:
+    """Morphological clean-up: opening, closing, small components removed, holes filled.
+
+    ``plate`` : (H, W) bool, pixels that are clearly the background (:attr:`Classified.unchanged`).
+    Closing and hole filling never add them: they fill the gaps the subtraction left (a shadow
+    candidate, a garment near the threshold), not the plate seen between an arm and the body or
+    through the loop of two arms (a closing by a fixed disc, or filling every enclosed region,
+    would paint those over on a small silhouette).
+    """
     config = config or BackgroundConfig()
     m = np.asarray(mask, dtype=bool).astype(np.uint8)
+    allowed = None if plate is None else ~np.asarray(plate, dtype=bool)
     if config.open_radius:
         m = cv2.morphologyEx(m, cv2.MORPH_OPEN, _disc(config.open_radius))
     if config.close_radius:
-        m = cv2.morphologyEx(m, cv2.MORPH_CLOSE, _disc(config.close_radius))
+        closed = cv2.morphologyEx(m, cv2.MORPH_CLOSE, _disc(config.close_radius))
+        m = closed if allowed is None else (m | (closed & allowed)).astype(np.uint8)
     if config.min_area:
         n, labels, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
         keep = np.zeros(n, bool)
         keep[1:] = stats[1:, cv2.CC_STAT_AREA] >= config.min_area
         m = keep[labels].astype(np.uint8)
     if config.fill_holes:
-        m = fill_holes(m.astype(bool)).astype(np.uint8)
+        filled = fill_holes(m.astype(bool))
+        m = filled if allowed is None else (m.astype(bool) | (filled & allowed))
     return m.astype(bool)
 
 
