@@ -74,6 +74,12 @@ class BackgroundConfig:
         (scaled by the lightness ratio; :func:`texture_kept`).
     texture_snr : the plate counts as textured where its gradient energy exceeds this many times
         (squared) that of the noise.
+    region_window : side (pixels, odd) of the window of the region test: a pixel is also changed
+        where the mean difference over the window exceeds ``noise_factor`` times that mean's own
+        noise level (and ``region_threshold``) and the pixel's difference lies nearer that mean than
+        zero; this finds garments whose colour is within the per-pixel noise of the plate's (0 = off).
+    region_threshold : smallest mean Lab difference the region test calls changed (default 2.3, the
+        just noticeable difference of CIELab).
     open_radius, close_radius : radii (pixels) of the clean-up discs (0 = skip).
     min_area : components smaller than this many pixels are removed (0 = keep all).
     fill_holes : fill enclosed holes of the mask.
@@ -90,6 +96,8 @@ class BackgroundConfig:
     texture_window: int = 7
     texture_kept: float = 0.5
     texture_snr: float = 8.0
+    region_window: int = 5
+    region_threshold: float = 2.3
     open_radius: int = 1
     close_radius: int = 2
     min_area: int = 50
@@ -112,6 +120,11 @@ class BackgroundConfig:
         if not (isinstance(self.texture_window, int | np.integer) and self.texture_window >= 3
                 and self.texture_window % 2 == 1):
             raise InputError(f"must be an odd int >= 3, got {self.texture_window!r}", field="texture_window")
+        if not (isinstance(self.region_window, int | np.integer) and self.region_window >= 0
+                and (self.region_window == 0 or self.region_window % 2 == 1)):
+            raise InputError(f"must be 0 or an odd int, got {self.region_window!r}", field="region_window")
+        if not (np.isfinite(self.region_threshold) and self.region_threshold > 0):
+            raise InputError(f"must be finite and > 0, got {self.region_threshold!r}", field="region_threshold")
         for name in ("open_radius", "close_radius", "min_area"):
             v = getattr(self, name)
             if not (isinstance(v, int | np.integer) and v >= 0):
@@ -162,16 +175,16 @@ class Classified:
         return float(self.shadow.sum() / changed) if changed else 0.0
 
 
-def difference_noise(diff: np.ndarray) -> float:
+def difference_noise(diff: np.ndarray, floor: float = 0.5) -> float:
     """Robust noise level (Lab units) of a frame-vs-plate difference ``(H, W, 3)``: per channel
     ``1.4826 MAD`` (the normal-consistent median absolute deviation; the performer covers a minority
-    of the pixels), the root mean square over the channels, at least 0.5."""
+    of the pixels), the root mean square over the channels, at least ``floor``."""
     d = diff.reshape(-1, 3)
     if len(d) > 40_000:  # a strided sample is as good for a median
         d = d[:: len(d) // 20_000]
     med = np.median(d, axis=0)
     mad = 1.4826 * np.median(np.abs(d - med), axis=0)
-    return float(max(0.5, np.sqrt(np.mean(mad**2))))
+    return float(max(floor, np.sqrt(np.mean(mad**2))))
 
 
 def _window_sum(x: np.ndarray, size: int) -> np.ndarray:
@@ -219,6 +232,26 @@ def texture_kept(image_l: np.ndarray, background_l: np.ndarray, window: int, noi
     return beta.astype(np.float32), (sbb_in / float(window * window)).astype(np.float32)
 
 
+def region_changed(diff: np.ndarray, window: int, threshold: float, noise_factor: float) -> np.ndarray:
+    """Pixels that belong to a region whose mean colour differs from the plate's (``(H, W)`` bool).
+
+    The difference ``diff (H, W, 3)`` averaged over a ``window`` x ``window`` box, ``m``, has its
+    own robust noise level ``s_m`` (:func:`difference_noise` of the averaged image: about
+    ``1 / window`` of the per-pixel one where the noise is white, more where it is correlated, so
+    measuring it keeps the test honest for any camera). A region is changed where
+    ``|m| > max(threshold, noise_factor s_m)``; of its pixels, those whose own difference lies nearer
+    ``m`` than zero along ``m``'s direction (``d . m / |m| > |m| / 2``, the two-class decision
+    between "plate" and "the region's colour") are changed: so the test does not grow a
+    high-contrast silhouette by half a window, where the window holds the performer but the pixel
+    is plate.
+    """
+    mean = cv2.boxFilter(diff, cv2.CV_32F, (window, window), borderType=cv2.BORDER_REFLECT)
+    noise = difference_noise(mean, floor=0.0)
+    norm = np.sqrt(np.sum(mean * mean, axis=-1))
+    along = np.sum(diff * mean, axis=-1) / np.maximum(norm, 1e-6)
+    return (norm > max(threshold, noise_factor * noise)) & (along > 0.5 * norm)
+
+
 def classify(image_lab: np.ndarray, background_lab: np.ndarray, config: BackgroundConfig) -> Classified:
     """Sort one view's pixels into performer, shadow / lighting and plate (no clean-up, one view).
 
@@ -235,6 +268,10 @@ def classify(image_lab: np.ndarray, background_lab: np.ndarray, config: Backgrou
     dist = np.sqrt(np.sum(d * d, axis=-1))
     changed = dist > thr
     unchanged = dist <= 0.5 * thr
+    if config.region_window:
+        region = region_changed(d, config.region_window, config.region_threshold, config.noise_factor)
+        changed |= region
+        unchanged &= ~region
     dl = d[..., 0]
     ratio = (il[..., 0] + 16.0) / (bl[..., 0] + 16.0)
     textured = np.zeros(dl.shape, bool)
