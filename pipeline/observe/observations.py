@@ -65,7 +65,9 @@ def silhouettes(images_lab: Sequence[np.ndarray], backgrounds_lab: Sequence[np.n
     out = []
     for c in views:
         m = clean_mask(c.foreground, config, plate=c.unchanged)
-        out.append(smooth_silhouette(m, smooth_radius) if smooth_radius > 0 else m)
+        if smooth_radius > 0:  # the smoothing fills the gaps noise left, not the plate it clearly shows
+            m |= smooth_silhouette(m, smooth_radius) & ~c.unchanged
+        out.append(m)
     return np.stack(out)
 
 
