@@ -323,7 +323,10 @@ def clean_mask(mask: np.ndarray, config: BackgroundConfig | None = None,
     m = np.asarray(mask, dtype=bool).astype(np.uint8)
     allowed = None if plate is None else ~np.asarray(plate, dtype=bool)
     if config.open_radius:
+        raw = m
         m = cv2.morphologyEx(m, cv2.MORPH_OPEN, _disc(config.open_radius))
+        for _ in range(config.open_radius + 1):
+            m = raw & cv2.dilate(m, np.ones((3, 3), np.uint8))
     if config.close_radius:
         closed = cv2.morphologyEx(m, cv2.MORPH_CLOSE, _disc(config.close_radius))
         m = closed if allowed is None else (m | (closed & allowed)).astype(np.uint8)
