@@ -317,7 +317,12 @@ def clean_mask(mask: np.ndarray, config: BackgroundConfig | None = None,
     Closing and hole filling never add them: they fill the gaps the subtraction left (a shadow
     candidate, a garment near the threshold), not the plate seen between an arm and the body or
     through the loop of two arms (a closing by a fixed disc, or filling every enclosed region,
-    would paint those over on a small silhouette).
+    would paint those over on a small silhouette). Holes no larger than the closing's disc are
+    filled all the same (a speck of garment the colour of the plate).
+
+    The opening is followed by ``open_radius + 1`` steps of reconstruction (3 x 3 geodesic
+    dilation inside the raw mask): what the opening took off the outline of the kept body (its
+    corners, a wrist one pixel wide) comes back; specks away from it stay out.
     """
     config = config or BackgroundConfig()
     m = np.asarray(mask, dtype=bool).astype(np.uint8)
@@ -337,7 +342,13 @@ def clean_mask(mask: np.ndarray, config: BackgroundConfig | None = None,
         m = keep[labels].astype(np.uint8)
     if config.fill_holes:
         filled = fill_holes(m.astype(bool))
-        m = filled if allowed is None else (m.astype(bool) | (filled & allowed))
+        if allowed is not None:  # a hole no bigger than the closing's disc is noise, plate or not
+            holes = (filled & ~m.astype(bool)).astype(np.uint8)
+            n, labels, stats, _ = cv2.connectedComponentsWithStats(holes, connectivity=4)
+            small = stats[:, cv2.CC_STAT_AREA] <= int(_disc(max(1, config.close_radius)).sum())
+            small[0] = False
+            filled = m.astype(bool) | (filled & (allowed | small[labels]))
+        m = filled
     return m.astype(bool)
 
 
@@ -374,7 +385,8 @@ def subtract_background(
     if il.shape != bl.shape:
         raise InputError(f"background shape {bl.shape} differs from image shape {il.shape}",
                          field="background")
-    return clean_mask(foreground_lab(il, bl, config), config)
+    c = classify(il, bl, config)
+    return clean_mask(c.foreground, config, plate=c.unchanged)
 
 
 def smooth_silhouette(mask: np.ndarray, radius: float, method: str = "edt") -> np.ndarray:
