@@ -158,6 +158,8 @@ class Classified:
     ratio : lightness ratio ``(L + 16) / (L_bg + 16)`` of the frame to the plate.
     textured : the plate has texture there (the texture test decided; ``"texture"`` rule only).
     threshold : the threshold used (Lab units); noise : the robust noise level of the difference.
+    weak : changed by the region test only (the pixel's own difference is under the threshold), or
+        None.
     """
 
     foreground: np.ndarray
@@ -167,6 +169,7 @@ class Classified:
     textured: np.ndarray
     threshold: float
     noise: float
+    weak: np.ndarray | None = None
 
     @property
     def shadow_fraction(self) -> float:
@@ -268,8 +271,10 @@ def classify(image_lab: np.ndarray, background_lab: np.ndarray, config: Backgrou
     dist = np.sqrt(np.sum(d * d, axis=-1))
     changed = dist > thr
     unchanged = dist <= 0.5 * thr
+    weak = np.zeros_like(changed)
     if config.region_window:
         region = region_changed(d, config.region_window, config.region_threshold, config.noise_factor)
+        weak = region & ~changed
         changed |= region
         unchanged &= ~region
     dl = d[..., 0]
@@ -297,7 +302,7 @@ def classify(image_lab: np.ndarray, background_lab: np.ndarray, config: Backgrou
         kept = beta / np.maximum(ratio, 1e-3)  # 1 for a shadow, 0 for a garment
         lighting &= ~textured | (kept >= config.texture_kept)  # (a shadow's own edge may add more)
     shadow = changed & lighting
-    return Classified(changed & ~lighting, shadow, unchanged, ratio, textured, thr, noise)
+    return Classified(changed & ~lighting, shadow, unchanged, ratio, textured, thr, noise, weak)
 
 
 def foreground_lab(image_lab: np.ndarray, background_lab: np.ndarray, config: BackgroundConfig) -> np.ndarray:
