@@ -176,7 +176,7 @@ def occupied_rays(pixels: Sequence[np.ndarray], solid: Sequence[np.ndarray], flo
     seen = (depth > 0) & (x >= 0) & (x < w) & (y >= 0) & (y < h)  # (C, M)
     hit = flat_solid[np.arange(n)[:, None], np.clip(y, 0, h - 1) * w + np.clip(x, 0, w - 1)]
     start = 0
-    for (points, ok), v in zip(chunks, owners, strict=True):
+    for (_, ok), v in zip(chunks, owners, strict=True):
         sl = slice(start, start + len(ok))
         start += len(ok)
         others = np.arange(n) != v

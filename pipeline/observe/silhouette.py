@@ -124,7 +124,8 @@ class BackgroundConfig:
                 and (self.region_window == 0 or self.region_window % 2 == 1)):
             raise InputError(f"must be 0 or an odd int, got {self.region_window!r}", field="region_window")
         if not (np.isfinite(self.region_threshold) and self.region_threshold > 0):
-            raise InputError(f"must be finite and > 0, got {self.region_threshold!r}", field="region_threshold")
+            raise InputError(f"must be finite and > 0, got {self.region_threshold!r}",
+                             field="region_threshold")
         for name in ("open_radius", "close_radius", "min_area"):
             v = getattr(self, name)
             if not (isinstance(v, int | np.integer) and v >= 0):
