@@ -72,27 +72,48 @@ def _floor_pixels(cam, inside):
     return inside(p[..., :2]) & (s > 0)
 
 
+def _box_pixels(cam, lo, hi, shape, step=0.01):
+    """(H, W) bool: the pixels of ``cam`` that see the box ``lo <= xyz <= hi`` (metres)."""
+    axes = [np.arange(a, b + step / 2, step) for a, b in zip(lo, hi, strict=True)]
+    pts = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    uv, depth = cam.project_with_depth(pts)
+    q = np.rint(uv[depth > 0]).astype(int)
+    q = q[(q[:, 0] >= 0) & (q[:, 0] < shape[1]) & (q[:, 1] >= 0) & (q[:, 1] < shape[0])]
+    m = np.zeros(shape, bool)
+    m[q[:, 1], q[:, 0]] = True
+    return m
+
+
 def test_floor_test_keeps_a_real_shadow_and_rejects_a_leg_on_a_flat_floor():
     cams = RingRig(count=3, size=(160, 120)).cameras()
     floor = FloorMaps.from_cameras(cams)
     shape = (120, 160)
     disc = [_floor_pixels(c, lambda xy: np.hypot(xy[..., 0] - 0.6, xy[..., 1]) < 0.4) for c in cams]
-    views = []
-    for v in range(3):
-        shadow = disc[v].copy()
-        if v == 0:  # the "leg": darkened in view 0 only, on floor points the other views see plain
-            leg = np.zeros(shape, bool)
-            leg[75:105, 20:30] = True
-            shadow |= leg
-        ratio = np.where(shadow, 0.7, 1.0).astype(np.float32)
-        views.append(
-            S.Classified(np.zeros(shape, bool), shadow, ~shadow, ratio, np.zeros(shape, bool), 6.0, 1.0)
-        )
-    assert all(floor.on_floor[0][leg]), "the leg pixels look at the floor (inside the capture area)"
-    out = confirm_shadows(views, floor)
+    # a leg: a 0.12 m column, 0.9 m high, standing at (-0.5, 0); view 0 takes it for darkened floor
+    # (flat grey on flat grey), the other views see it as performer
+    legs = [_box_pixels(c, (-0.56, -0.06, 0.0), (-0.44, 0.06, 0.9), shape) for c in cams]
+    leg = legs[0] & ~disc[0] & floor.on_floor[0]  # (its top may be seen against the far wall)
+
+    def views_with(body_in_others: bool):
+        views = []
+        for v in range(3):
+            shadow = disc[v] | (leg if v == 0 else False)
+            fg = legs[v] & ~shadow if (v and body_in_others) else np.zeros(shape, bool)
+            ratio = np.where(shadow, 0.7, 1.0).astype(np.float32)
+            views.append(S.Classified(fg, shadow, ~shadow & ~fg, ratio, np.zeros(shape, bool), 6.0, 1.0))
+        return views
+
+    assert leg.sum() > 30, "the leg is seen against the floor"
+    out = confirm_shadows(views_with(True), floor)
     for v in range(3):
         assert out[v].shadow[disc[v]].mean() > 0.95  # a shadow on the floor: every view agrees
-    assert out[0].foreground[leg].mean() > 0.95 and not out[0].shadow[leg].any()
+    # (a pixel or two where the column meets the floor may stay shadow: the ray's samples there
+    # lie below the column's foot)
+    assert out[0].foreground[leg].mean() > 0.97 and out[0].shadow[leg].mean() < 0.03
+    # the same darkening with nothing standing there in the other views (their visual hull is
+    # empty on its rays): a change of the floor only view 0 sees (a reflection), not the performer
+    out = confirm_shadows(views_with(False), floor)
+    assert out[0].shadow[leg].mean() > 0.95 and not out[0].foreground[leg].any()
     # a flat candidate that no other view can confirm (its floor point hidden) is the performer
     hidden = [
         S.Classified(
