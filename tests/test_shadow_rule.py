@@ -6,7 +6,7 @@ from scipy import ndimage
 
 from pipeline.observe import silhouette as S
 from pipeline.observe.colour import rgb_to_lab
-from pipeline.observe.shadows import FloorMaps, confirm_shadows
+from pipeline.observe.shadows import FloorMaps, confirm_shadows, occupied_rays
 from pipeline.synth.cameras import RingRig
 
 
@@ -138,3 +138,27 @@ def test_floor_test_keeps_a_real_shadow_and_rejects_a_leg_on_a_flat_floor():
         for _ in range(2)
     ]
     assert confirm_shadows(hidden, floor)[0].foreground[leg].all()
+
+
+def test_occupied_rays_is_the_visual_hull_along_a_ray():
+    """Rays of view 0 through a box standing on the floor are occupied (the other views see the
+    box there); rays to the floor beside it are not, even where one other view's silhouette
+    crosses the ray's image (a point must be inside every view that sees it)."""
+    cams = RingRig(count=4, size=(160, 120)).cameras()
+    floor = FloorMaps.from_cameras(cams)
+    shape = (120, 160)
+    lo, hi = (-0.15, -0.15, 0.0), (0.15, 0.15, 1.7)
+    solid = [ndimage.binary_dilation(_box_pixels(c, lo, hi, shape)) for c in cams]
+    seen = _box_pixels(cams[0], lo, hi, shape) & floor.on_floor[0]  # (not: the box against the wall)
+    r = lambda xy: np.hypot(xy[..., 0], xy[..., 1])  # noqa: E731
+    beside = _floor_pixels(cams[0], lambda xy: (r(xy) > 0.6) & (r(xy) < 1.5))
+    beside &= ~ndimage.binary_dilation(seen, iterations=3)
+    none = np.array([], np.int64)
+    assert occupied_rays([np.flatnonzero(seen), none, none, none], solid, floor)[0].mean() > 0.97
+    far = np.flatnonzero(beside)
+    occ = occupied_rays([far, none, none, none], solid, floor)[0]
+    # the rays whose image in view 1 crosses the box (views 2 and 3 made solid everywhere)
+    everywhere = np.ones(shape, bool)
+    crossing = occupied_rays([far, none, none, none], [solid[0], solid[1], everywhere, everywhere], floor)[0]
+    assert len(far) > 500 and crossing.sum() > 20
+    assert occ.mean() < 0.05 and occ[crossing].mean() < 0.1
