@@ -13,7 +13,9 @@ three shadow rules side by side:
 - ``lightness``: the earlier rule (a darkening of up to 35 L with a chroma change of at most 6 is
   lighting; fixed threshold 12), for comparison.
 
-Also reported: the share of the changed pixels each rule removed as shadow, per camera.
+All three share the change test (per pixel and the region test) and the clean-up; they differ
+in the shadow rule. Also reported: the share of the changed pixels each rule removed as shadow, per
+camera.
 Target (#15): IoU >= 0.90 per camera on every session.
 """
 

@@ -45,6 +45,9 @@ def silhouettes(images_lab: Sequence[np.ndarray], backgrounds_lab: Sequence[np.n
                 classified: list[Classified] | None = None) -> np.ndarray:
     """Per view: foreground against the background in CIELab, cleaned up, then smoothed (6.1).
 
+    Clean-up and smoothing fill gaps and dents but never paint over pixels the classification
+    found clearly the plate (:attr:`Classified.unchanged`).
+
     Parameters
     ----------
     images_lab, backgrounds_lab : per view (H, W, 3) CIELab images and backgrounds.

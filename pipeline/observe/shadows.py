@@ -16,7 +16,11 @@ each view's shadow candidates (:func:`pipeline.observe.silhouette.classify`) and
   floor in a shadow is darkened alike in every view; a grey leg seen in front of the floor point in
   another view is darkened by a ratio of its own). Views where the point is hidden behind the
   performer's other pixels, or outside the image, do not vote; and on a flat plate (where the
-  texture test could not decide) a candidate needs at least one view that confirms it.
+  texture test could not decide) a candidate needs at least one view that confirms it;
+- and a candidate on the floor so rejected becomes performer only where the other views leave
+  room for a body on its ray (:func:`occupied_rays`, the visual hull along the ray): a change that
+  one view alone sees on the floor, with nothing standing in front of it in the others, is a
+  reflection on a glossy floor or a soft shadow's faint fringe, not a leg.
 
 This module checks what the thesis takes as given (6.1: silhouettes from background subtraction
 with a shadow model); it does not implement one of its equations.

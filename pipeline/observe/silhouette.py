@@ -8,7 +8,10 @@ Conventions
 Background subtraction (:func:`subtract_background`) compares each pixel with the clean plate (or the
 temporal median of the frames, :func:`temporal_median`) in CIELab. A pixel is *changed* when its
 colour difference exceeds the camera's threshold: ``threshold``, or ``noise_factor`` times the robust
-noise level of this frame's difference to the plate (:func:`difference_noise`), whichever is larger.
+noise level of this frame's difference to the plate (:func:`difference_noise`), whichever is larger;
+or when the region test (:func:`region_changed`) finds it in a patch whose mean difference stands
+above that mean's own measured noise (a grey shirt on a grey wall: a few Lab units, under the
+per-pixel threshold, but over a whole window).
 A changed pixel is a *shadow* (or an illumination change), not the performer, by one of two rules
 (``shadow_rule``):
 
@@ -28,7 +31,9 @@ A changed pixel is a *shadow* (or an illumination change), not the performer, by
   ``shadow_lightness`` darker or ``highlight_lightness`` brighter (removes grey-on-grey garments).
 
 Morphological clean-up
-(:func:`clean_mask`) opens and closes with a small disc, drops small components and fills holes.
+(:func:`clean_mask`) opens (then restores the outline the opening took off the kept body), closes
+with a small disc, drops small components and fills holes; closing and hole filling never add
+pixels that are clearly the plate (the plate seen between an arm and the body stays out).
 :func:`smooth_silhouette` is the fast-marching outward-then-inward smoothing of fig. 6.2 a-c: the
 front moves ``radius`` pixels outward from the noisy silhouette (filling gaps and dents), then
 ``radius`` pixels back inward from the grown one's outside, which restores the outline where it was
