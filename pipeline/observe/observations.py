@@ -45,6 +45,9 @@ def silhouettes(images_lab: Sequence[np.ndarray], backgrounds_lab: Sequence[np.n
                 classified: list[Classified] | None = None) -> np.ndarray:
     """Per view: foreground against the background in CIELab, cleaned up, then smoothed (6.1).
 
+    Clean-up and smoothing fill gaps and dents but never paint over pixels the classification
+    found clearly the plate (:attr:`Classified.unchanged`).
+
     Parameters
     ----------
     images_lab, backgrounds_lab : per view (H, W, 3) CIELab images and backgrounds.
@@ -64,8 +67,10 @@ def silhouettes(images_lab: Sequence[np.ndarray], backgrounds_lab: Sequence[np.n
         classified.extend(views)
     out = []
     for c in views:
-        m = clean_mask(c.foreground, config)
-        out.append(smooth_silhouette(m, smooth_radius) if smooth_radius > 0 else m)
+        m = clean_mask(c.foreground, config, plate=c.unchanged)
+        if smooth_radius > 0:  # the smoothing fills the gaps noise left, not the plate it clearly shows
+            m |= smooth_silhouette(m, smooth_radius) & ~c.unchanged
+        out.append(m)
     return np.stack(out)
 
 

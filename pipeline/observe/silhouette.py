@@ -8,7 +8,10 @@ Conventions
 Background subtraction (:func:`subtract_background`) compares each pixel with the clean plate (or the
 temporal median of the frames, :func:`temporal_median`) in CIELab. A pixel is *changed* when its
 colour difference exceeds the camera's threshold: ``threshold``, or ``noise_factor`` times the robust
-noise level of this frame's difference to the plate (:func:`difference_noise`), whichever is larger.
+noise level of this frame's difference to the plate (:func:`difference_noise`), whichever is larger;
+or when the region test (:func:`region_changed`) finds it in a patch whose mean difference stands
+above that mean's own measured noise (a grey shirt on a grey wall: a few Lab units, under the
+per-pixel threshold, but over a whole window).
 A changed pixel is a *shadow* (or an illumination change), not the performer, by one of two rules
 (``shadow_rule``):
 
@@ -28,7 +31,9 @@ A changed pixel is a *shadow* (or an illumination change), not the performer, by
   ``shadow_lightness`` darker or ``highlight_lightness`` brighter (removes grey-on-grey garments).
 
 Morphological clean-up
-(:func:`clean_mask`) opens and closes with a small disc, drops small components and fills holes.
+(:func:`clean_mask`) opens (then restores the outline the opening took off the kept body), closes
+with a small disc, drops small components and fills holes; closing and hole filling never add
+pixels that are clearly the plate (the plate seen between an arm and the body stays out).
 :func:`smooth_silhouette` is the fast-marching outward-then-inward smoothing of fig. 6.2 a-c: the
 front moves ``radius`` pixels outward from the noisy silhouette (filling gaps and dents), then
 ``radius`` pixels back inward from the grown one's outside, which restores the outline where it was
@@ -74,6 +79,12 @@ class BackgroundConfig:
         (scaled by the lightness ratio; :func:`texture_kept`).
     texture_snr : the plate counts as textured where its gradient energy exceeds this many times
         (squared) that of the noise.
+    region_window : side (pixels, odd) of the window of the region test: a pixel is also changed
+        where the mean difference over the window exceeds ``noise_factor`` times that mean's own
+        noise level (and ``region_threshold``) and the pixel's difference lies nearer that mean than
+        zero; this finds garments whose colour is within the per-pixel noise of the plate's (0 = off).
+    region_threshold : smallest mean Lab difference the region test calls changed (default 2.3, the
+        just noticeable difference of CIELab).
     open_radius, close_radius : radii (pixels) of the clean-up discs (0 = skip).
     min_area : components smaller than this many pixels are removed (0 = keep all).
     fill_holes : fill enclosed holes of the mask.
@@ -90,6 +101,8 @@ class BackgroundConfig:
     texture_window: int = 7
     texture_kept: float = 0.5
     texture_snr: float = 8.0
+    region_window: int = 5
+    region_threshold: float = 2.3
     open_radius: int = 1
     close_radius: int = 2
     min_area: int = 50
@@ -112,6 +125,12 @@ class BackgroundConfig:
         if not (isinstance(self.texture_window, int | np.integer) and self.texture_window >= 3
                 and self.texture_window % 2 == 1):
             raise InputError(f"must be an odd int >= 3, got {self.texture_window!r}", field="texture_window")
+        if not (isinstance(self.region_window, int | np.integer) and self.region_window >= 0
+                and (self.region_window == 0 or self.region_window % 2 == 1)):
+            raise InputError(f"must be 0 or an odd int, got {self.region_window!r}", field="region_window")
+        if not (np.isfinite(self.region_threshold) and self.region_threshold > 0):
+            raise InputError(f"must be finite and > 0, got {self.region_threshold!r}",
+                             field="region_threshold")
         for name in ("open_radius", "close_radius", "min_area"):
             v = getattr(self, name)
             if not (isinstance(v, int | np.integer) and v >= 0):
@@ -145,6 +164,8 @@ class Classified:
     ratio : lightness ratio ``(L + 16) / (L_bg + 16)`` of the frame to the plate.
     textured : the plate has texture there (the texture test decided; ``"texture"`` rule only).
     threshold : the threshold used (Lab units); noise : the robust noise level of the difference.
+    weak : changed by the region test only (the pixel's own difference is under the threshold), or
+        None.
     """
 
     foreground: np.ndarray
@@ -154,6 +175,7 @@ class Classified:
     textured: np.ndarray
     threshold: float
     noise: float
+    weak: np.ndarray | None = None
 
     @property
     def shadow_fraction(self) -> float:
@@ -162,16 +184,16 @@ class Classified:
         return float(self.shadow.sum() / changed) if changed else 0.0
 
 
-def difference_noise(diff: np.ndarray) -> float:
+def difference_noise(diff: np.ndarray, floor: float = 0.5) -> float:
     """Robust noise level (Lab units) of a frame-vs-plate difference ``(H, W, 3)``: per channel
     ``1.4826 MAD`` (the normal-consistent median absolute deviation; the performer covers a minority
-    of the pixels), the root mean square over the channels, at least 0.5."""
+    of the pixels), the root mean square over the channels, at least ``floor``."""
     d = diff.reshape(-1, 3)
     if len(d) > 40_000:  # a strided sample is as good for a median
         d = d[:: len(d) // 20_000]
     med = np.median(d, axis=0)
     mad = 1.4826 * np.median(np.abs(d - med), axis=0)
-    return float(max(0.5, np.sqrt(np.mean(mad**2))))
+    return float(max(floor, np.sqrt(np.mean(mad**2))))
 
 
 def _window_sum(x: np.ndarray, size: int) -> np.ndarray:
@@ -219,6 +241,26 @@ def texture_kept(image_l: np.ndarray, background_l: np.ndarray, window: int, noi
     return beta.astype(np.float32), (sbb_in / float(window * window)).astype(np.float32)
 
 
+def region_changed(diff: np.ndarray, window: int, threshold: float, noise_factor: float) -> np.ndarray:
+    """Pixels that belong to a region whose mean colour differs from the plate's (``(H, W)`` bool).
+
+    The difference ``diff (H, W, 3)`` averaged over a ``window`` x ``window`` box, ``m``, has its
+    own robust noise level ``s_m`` (:func:`difference_noise` of the averaged image: about
+    ``1 / window`` of the per-pixel one where the noise is white, more where it is correlated, so
+    measuring it keeps the test honest for any camera). A region is changed where
+    ``|m| > max(threshold, noise_factor s_m)``; of its pixels, those whose own difference lies nearer
+    ``m`` than zero along ``m``'s direction (``d . m / |m| > |m| / 2``, the two-class decision
+    between "plate" and "the region's colour") are changed: so the test does not grow a
+    high-contrast silhouette by half a window, where the window holds the performer but the pixel
+    is plate.
+    """
+    mean = cv2.boxFilter(diff, cv2.CV_32F, (window, window), borderType=cv2.BORDER_REFLECT)
+    noise = difference_noise(mean, floor=0.0)
+    norm = np.sqrt(np.sum(mean * mean, axis=-1))
+    along = np.sum(diff * mean, axis=-1) / np.maximum(norm, 1e-6)
+    return (norm > max(threshold, noise_factor * noise)) & (along > 0.5 * norm)
+
+
 def classify(image_lab: np.ndarray, background_lab: np.ndarray, config: BackgroundConfig) -> Classified:
     """Sort one view's pixels into performer, shadow / lighting and plate (no clean-up, one view).
 
@@ -235,6 +277,12 @@ def classify(image_lab: np.ndarray, background_lab: np.ndarray, config: Backgrou
     dist = np.sqrt(np.sum(d * d, axis=-1))
     changed = dist > thr
     unchanged = dist <= 0.5 * thr
+    weak = np.zeros_like(changed)
+    if config.region_window:
+        region = region_changed(d, config.region_window, config.region_threshold, config.noise_factor)
+        weak = region & ~changed
+        changed |= region
+        unchanged &= ~region
     dl = d[..., 0]
     ratio = (il[..., 0] + 16.0) / (bl[..., 0] + 16.0)
     textured = np.zeros(dl.shape, bool)
@@ -260,7 +308,7 @@ def classify(image_lab: np.ndarray, background_lab: np.ndarray, config: Backgrou
         kept = beta / np.maximum(ratio, 1e-3)  # 1 for a shadow, 0 for a garment
         lighting &= ~textured | (kept >= config.texture_kept)  # (a shadow's own edge may add more)
     shadow = changed & lighting
-    return Classified(changed & ~lighting, shadow, unchanged, ratio, textured, thr, noise)
+    return Classified(changed & ~lighting, shadow, unchanged, ratio, textured, thr, noise, weak)
 
 
 def foreground_lab(image_lab: np.ndarray, background_lab: np.ndarray, config: BackgroundConfig) -> np.ndarray:
@@ -272,21 +320,46 @@ def _disc(radius: int) -> np.ndarray:
     return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
 
 
-def clean_mask(mask: np.ndarray, config: BackgroundConfig | None = None) -> np.ndarray:
-    """Morphological clean-up: opening, closing, small components removed, holes filled."""
+def clean_mask(mask: np.ndarray, config: BackgroundConfig | None = None,
+               plate: np.ndarray | None = None) -> np.ndarray:
+    """Morphological clean-up: opening, closing, small components removed, holes filled.
+
+    ``plate`` : (H, W) bool, pixels that are clearly the background (:attr:`Classified.unchanged`).
+    Closing and hole filling never add them: they fill the gaps the subtraction left (a shadow
+    candidate, a garment near the threshold), not the plate seen between an arm and the body or
+    through the loop of two arms (a closing by a fixed disc, or filling every enclosed region,
+    would paint those over on a small silhouette). Holes no larger than the closing's disc are
+    filled all the same (a speck of garment the colour of the plate).
+
+    The opening is followed by ``open_radius + 1`` steps of reconstruction (3 x 3 geodesic
+    dilation inside the raw mask): what the opening took off the outline of the kept body (its
+    corners, a wrist one pixel wide) comes back; specks away from it stay out.
+    """
     config = config or BackgroundConfig()
     m = np.asarray(mask, dtype=bool).astype(np.uint8)
+    allowed = None if plate is None else ~np.asarray(plate, dtype=bool)
     if config.open_radius:
+        raw = m
         m = cv2.morphologyEx(m, cv2.MORPH_OPEN, _disc(config.open_radius))
+        for _ in range(config.open_radius + 1):
+            m = raw & cv2.dilate(m, np.ones((3, 3), np.uint8))
     if config.close_radius:
-        m = cv2.morphologyEx(m, cv2.MORPH_CLOSE, _disc(config.close_radius))
+        closed = cv2.morphologyEx(m, cv2.MORPH_CLOSE, _disc(config.close_radius))
+        m = closed if allowed is None else (m | (closed & allowed)).astype(np.uint8)
     if config.min_area:
         n, labels, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
         keep = np.zeros(n, bool)
         keep[1:] = stats[1:, cv2.CC_STAT_AREA] >= config.min_area
         m = keep[labels].astype(np.uint8)
     if config.fill_holes:
-        m = fill_holes(m.astype(bool)).astype(np.uint8)
+        filled = fill_holes(m.astype(bool))
+        if allowed is not None:  # a hole no bigger than the closing's disc is noise, plate or not
+            holes = (filled & ~m.astype(bool)).astype(np.uint8)
+            n, labels, stats, _ = cv2.connectedComponentsWithStats(holes, connectivity=4)
+            small = stats[:, cv2.CC_STAT_AREA] <= int(_disc(max(1, config.close_radius)).sum())
+            small[0] = False
+            filled = m.astype(bool) | (filled & (allowed | small[labels]))
+        m = filled
     return m.astype(bool)
 
 
@@ -323,7 +396,8 @@ def subtract_background(
     if il.shape != bl.shape:
         raise InputError(f"background shape {bl.shape} differs from image shape {il.shape}",
                          field="background")
-    return clean_mask(foreground_lab(il, bl, config), config)
+    c = classify(il, bl, config)
+    return clean_mask(c.foreground, config, plate=c.unchanged)
 
 
 def smooth_silhouette(mask: np.ndarray, radius: float, method: str = "edt") -> np.ndarray:
