@@ -281,7 +281,7 @@ def _hue(b: float, ap: float) -> float:  # pragma: no cover - numba
 
 
 @nb.njit(cache=True)
-def _ciede2000_scalar(l1, a1, b1, l2, a2, b2):  # pragma: no cover - numba
+def ciede2000_scalar(l1, a1, b1, l2, a2, b2):  # pragma: no cover - numba
     c1 = np.hypot(a1, b1)
     c2 = np.hypot(a2, b2)
     cbar = 0.5 * (c1 + c2)
@@ -362,14 +362,14 @@ def _ciede2000_mean_kernel(syn, obs, bg, bg_de, out):  # pragma: no cover - numb
             if l1 == bg[j, 0] and a1 == bg[j, 1] and b1 == bg[j, 2]:
                 acc += bg_de[j]
             else:
-                acc += _ciede2000_scalar(l1, a1, b1, obs[j, 0], obs[j, 1], obs[j, 2])
+                acc += ciede2000_scalar(l1, a1, b1, obs[j, 0], obs[j, 1], obs[j, 2])
         out[i] = acc / max(s, 1)
 
 
 @nb.njit(cache=True)
 def _ciede2000_pairs(x, y, out):  # pragma: no cover - numba
     for j in range(x.shape[0]):
-        out[j] = _ciede2000_scalar(x[j, 0], x[j, 1], x[j, 2], y[j, 0], y[j, 1], y[j, 2])
+        out[j] = ciede2000_scalar(x[j, 0], x[j, 1], x[j, 2], y[j, 0], y[j, 1], y[j, 2])
 
 
 def ciede2000_mean_fast(

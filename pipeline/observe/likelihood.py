@@ -42,7 +42,8 @@ import numpy as np
 from pipeline.core.errors import InputError
 from pipeline.core.validate import as_rng
 from pipeline.observe import compressive as cs
-from pipeline.observe.colour import ciede2000_mean_fast, delta_e
+from pipeline.observe.colour import delta_e
+from pipeline.observe.colour_samples import ciede2000_at_samples, colour_samples
 from pipeline.observe.distance import RelaxationSchedule, relax
 from pipeline.observe.gradual import GradualConfig, GradualSampler, blur
 from pipeline.observe.landmark_model import MODEL_INDICES, default_offsets, model_points
@@ -54,7 +55,7 @@ from pipeline.render.fused import (
     fused_silhouette_scores,
     silhouette_target,
 )
-from pipeline.render.raster import render_colour
+from pipeline.render.raster import faces_at_samples, render_colour
 from pipeline.render.scene import SENTINEL_L, Scene
 
 log = logging.getLogger(__name__)
@@ -125,6 +126,10 @@ class SilhouetteXOR(Likelihood):
     def energy_from_screen(self, screen: np.ndarray) -> np.ndarray:
         r = fused_silhouette_scores(screen, self.scene.faces, target=self.target,
                                     cull_backfaces=self.scene.cull_backfaces)
+        return self.energy_from_scores(r)
+
+    def energy_from_scores(self, r: dict[str, np.ndarray]) -> np.ndarray:
+        """The energies from :func:`fused_silhouette_scores` of ``self.target`` (a shared pass)."""
         return np.mean(r["xor"] / np.maximum(r["obs_area"], 1), axis=1)
 
 
@@ -155,6 +160,10 @@ class RelaxedSilhouette(Likelihood):
     def energy_from_screen(self, screen: np.ndarray) -> np.ndarray:
         r = fused_silhouette_scores(screen, self.scene.faces, target=self.target,
                                     cull_backfaces=self.scene.cull_backfaces)
+        return self.energy_from_scores(r)
+
+    def energy_from_scores(self, r: dict[str, np.ndarray]) -> np.ndarray:
+        """The energies from :func:`fused_silhouette_scores` of ``self.target`` (a shared pass)."""
         area = r["model_area"]
         w, h = self.obs.size
         term1 = np.where(area > 0, r["dist_sum"][..., 0] / np.maximum(area, 1), float(np.hypot(w, h)))
@@ -222,7 +231,12 @@ class _Synthesising(Likelihood):
 
 
 class ColourDeltaE(_Synthesising):
-    """Mean CIEDE2000 (or CIE94) difference at ``n_samples`` sampled support pixels per view."""
+    """Mean CIEDE2000 (or CIE94) difference at ``n_samples`` sampled support pixels per view.
+
+    CIEDE2000 runs compiled from the visible faces at the samples
+    (:func:`pipeline.observe.colour_samples.ciede2000_at_samples`); in a :class:`WeightedSum` with a
+    silhouette term the visibility comes from that term's raster pass (:meth:`energy_from_faces`).
+    """
 
     def __init__(self, obs: FrameObservations, scene: Scene, metric: str = "ciede2000",
                  n_samples: int | None = 2000, margin: float = 0.15,
@@ -231,16 +245,24 @@ class ColourDeltaE(_Synthesising):
         delta_e(np.zeros(3), np.zeros(3), metric)  # validates the name
         self.metric = metric
         self.name = metric
+        # the observation at the samples and CIEDE2000(background, observed), once per frame
+        self.samples = colour_samples(self._obs_flat, self._bg_flat, self.pixels, obs.size) \
+            if metric == "ciede2000" else None
 
     def energy_from_screen(self, screen: np.ndarray) -> np.ndarray:
+        if self.samples is not None:
+            fa = faces_at_samples(screen, self.scene.faces, self.samples.rows,
+                                  cull_backfaces=self.scene.cull_backfaces)
+            return self.energy_from_faces(screen, fa)
         syn = self.synthesised(screen)
-        if self.metric == "ciede2000":
-            e = [ciede2000_mean_fast(s, self._obs_flat[v][self.pixels[v]], self._bg_flat[v][self.pixels[v]])
-                 for v, s in enumerate(syn)]
-        else:
-            e = [delta_e(s, self._obs_flat[v][self.pixels[v]][None], self.metric).mean(1)
-                 for v, s in enumerate(syn)]
+        e = [delta_e(s, self._obs_flat[v][self.pixels[v]][None], self.metric).mean(1)
+             for v, s in enumerate(syn)]
         return np.mean(e, axis=0)
+
+    def energy_from_faces(self, screen: np.ndarray, face_at: np.ndarray) -> np.ndarray:
+        """CIEDE2000 energies from the visible faces ``(N, Vw, S_max)`` at ``self.samples.rows``."""
+        e = ciede2000_at_samples(face_at, screen, self.scene.faces, self.scene.colours, self.samples)
+        return np.mean(np.ascontiguousarray(e.T), axis=0)  # the views' means, in view order
 
 
 class MutualInformationLikelihood(_Synthesising):
@@ -518,17 +540,36 @@ class WeightedSum(Likelihood):
         super().__init__(first.obs, first.scene)
         self.terms = [(float(w), t) for w, t in terms]
         self.uses_screen = any(t.uses_screen for _, t in self.terms)
+        # a silhouette term and a CIEDE2000 term share one raster pass: the silhouette kernel also
+        # keeps the z-buffer at the colour samples (one triangle setup for both; same energies)
+        sil = [i for i, (_, t) in enumerate(self.terms) if isinstance(t, (RelaxedSilhouette, SilhouetteXOR))]
+        col = [i for i, (_, t) in enumerate(self.terms)
+               if isinstance(t, ColourDeltaE) and t.samples is not None]
+        self.shared_pass = (sil[0], col[0]) if sil and col else None
 
     def set_layer(self, layer: int) -> None:
         super().set_layer(layer)
         for _, t in self.terms:
             t.set_layer(layer)
 
+    def _shared(self, screen: np.ndarray | None) -> dict[int, np.ndarray]:
+        if self.shared_pass is None or screen is None:
+            return {}
+        i, j = self.shared_pass
+        sil, col = self.terms[i][1], self.terms[j][1]
+        r = fused_silhouette_scores(screen, self.scene.faces, target=sil.target,
+                                    cull_backfaces=self.scene.cull_backfaces, samples=col.samples.rows)
+        return {i: sil.energy_from_scores(r), j: col.energy_from_faces(screen, r["faces_at"])}
+
     def energy_of(self, poses: np.ndarray, screen: np.ndarray | None) -> np.ndarray:
-        return sum(w * t.energy_of(poses, screen) for w, t in self.terms)
+        done = self._shared(screen)
+        return sum(w * (done[i] if i in done else t.energy_of(poses, screen))
+                   for i, (w, t) in enumerate(self.terms))
 
     def energy_from_screen(self, screen: np.ndarray) -> np.ndarray:
-        return sum(w * t.energy_from_screen(screen) for w, t in self.terms)
+        done = self._shared(screen)
+        return sum(w * (done[i] if i in done else t.energy_from_screen(screen))
+                   for i, (w, t) in enumerate(self.terms))
 
 
 class ReweightedBest(Likelihood):

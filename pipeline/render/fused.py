@@ -34,11 +34,14 @@ from pipeline.core.errors import InputError
 from pipeline.core.validate import as_array
 from pipeline.render.raster import (
     DEFAULT_NEAR,
+    SUBPIXEL,
+    SampleRows,
     _check_near,
     corner_values,
     corner_weights,
     edge_setup,
     n_chunks,
+    nearest_at_samples,
     prepare_faces,
     prepare_screen,
     row_span,
@@ -263,24 +266,34 @@ def colour_target(
 
 @njit(parallel=True, cache=True)
 def _silhouette_score_kernel(sv, faces, view, w, h, cull, near, code, maps, nmaps, out_area, out_overlap,
-                             out_dist, nc):  # pragma: no cover - compiled
+                             out_dist, row_ptr, sample_x, out_face, nc):  # pragma: no cover - compiled
     # ``maps`` is (Vw, 2, H*W) with ``nmaps`` (0, 1, 2) of its planes in use: two scalar accumulators
     # keep the per-pixel work in registers (a general K loop measured 30 % slower).
+    # With ``out_face`` (B, S) (length 0: not wanted) the same triangle setup and row spans also keep
+    # the z-buffer at the sample pixels of ``row_ptr`` / ``sample_x`` (raster.faces_at_samples).
     B = sv.shape[0]
     V = sv.shape[1]
     F = faces.shape[0]
+    vis = out_face.shape[0] > 0
+    S = out_face.shape[1]
     for c in prange(nc):
         X = np.empty(V, np.int64)
         Y = np.empty(V, np.int64)
         IZ = np.empty(V, np.float64)
         ok = np.empty(V, np.bool_)
         stamp = np.zeros(h * w, np.int32)  # pixel p is covered by render b iff stamp[p] == b + 1
+        zbuf = np.empty(S, np.float64)
         for b in range(c, B, nc):
             cur = np.int32(b + 1)
             v = view[b]
             cv = code[v]
             m0 = maps[v, 0]
             m1 = maps[v, 1]
+            if vis:
+                fb = out_face[b]
+                xs = sample_x[v]
+                for k in range(S):
+                    fb[k] = -1
             snap_vertices(sv[b], near, X, Y, IZ, ok)
             area = 0
             overlap = 0
@@ -293,9 +306,17 @@ def _silhouette_score_kernel(sv, faces, view, w, h, cull, near, code, maps, nmap
                 if not (ok[i0] and ok[i1] and ok[i2]):
                     continue
                 (valid, xmin, xmax, ymin, ymax, a0, b0, c0, k0, a1, b1, c1, k1, a2, b2, c2, k2,
-                 _area) = edge_setup(X, Y, i0, i1, i2, cull, w, h)
+                 tri_area) = edge_setup(X, Y, i0, i1, i2, cull, w, h)
                 if not valid:
                     continue
+                if vis:
+                    iz0 = IZ[i0]
+                    iz1 = IZ[i1]
+                    iz2 = IZ[i2]
+                    ra = 1.0 / float(tri_area)
+                    s0 = a0 * SUBPIXEL
+                    s1 = a1 * SUBPIXEL
+                    s2 = a2 * SUBPIXEL
                 for y in range(ymin, ymax + 1):
                     xl, xr, w0, w1, w2 = row_span(y, xmin, xmax, a0, b0, c0, k0, a1, b1, c1, k1,
                                                   a2, b2, c2, k2)
@@ -312,6 +333,12 @@ def _silhouette_score_kernel(sv, faces, view, w, h, cull, near, code, maps, nmap
                                     d0 += m0[p]
                                     if nmaps > 1:
                                         d1 += m1[p]
+                    if vis and xl <= xr:
+                        lo = row_ptr[v, y]
+                        hi = row_ptr[v, y + 1]
+                        if lo < hi:
+                            nearest_at_samples(xs, lo, hi, xl, xr, w0, w1, w2, s0, s1, s2, iz0, iz1, iz2,
+                                               ra, t, fb, zbuf)
             out_area[b] = area
             out_overlap[b] = overlap
             out_dist[b, 0] = d0
@@ -415,6 +442,7 @@ def fused_silhouette_scores(
     target: SilhouetteTarget | None = None,
     cull_backfaces: bool = False,
     near: float = DEFAULT_NEAR,
+    samples: SampleRows | None = None,
 ) -> dict[str, np.ndarray]:
     """Silhouette XOR and distance-map sums of many renders, rendered and scored in one pass.
 
@@ -427,6 +455,8 @@ def fused_silhouette_scores(
         or pass a prepared ``target`` instead (cheaper when called many times per frame).
     cull_backfaces : skip back faces (the same silhouette for closed meshes, faster).
     near : triangles with a vertex at ``z <= near`` are culled.
+    samples : per-view sample pixels (:func:`pipeline.render.raster.sample_rows`) at which the same
+        pass also finds the visible face (the colour measures' z-buffer, one triangle setup for both).
 
     Returns
     -------
@@ -437,7 +467,9 @@ def fused_silhouette_scores(
     - ``xor`` int64: sampled pixels in exactly one of model and observation;
     - ``obs_area`` int64, ``n_pixels`` int64: sampled observed pixels / sampled pixels of the view;
     - ``dist_sum`` float64, trailing (K,): sum of each distance map over the model's sampled pixels
-      (no trailing axis when the maps were given as one (Vw, H, W) map).
+      (no trailing axis when the maps were given as one (Vw, H, W) map);
+    - with ``samples``: ``faces_at`` int32, trailing (S_max,): the visible face at each sorted sample
+      of the render's view, -1 on the background (equal to :func:`pipeline.render.raster.faces_at_samples`).
     """
     if target is None:
         if obs_masks is None:
@@ -453,12 +485,23 @@ def fused_silhouette_scores(
     overlap = np.empty(B, np.int64)
     dist = np.zeros((B, K), np.float64)
     pair = np.empty((B, 2), np.float64)
+    if samples is None:
+        row_ptr, sample_x = np.zeros((1, 1), np.int64), np.zeros((1, 1), np.int64)
+        face_at = np.empty((0, 1), np.int32)
+    else:
+        if samples.n_views != target.n_views or tuple(samples.size) != (w, h):
+            raise InputError(f"samples of {samples.n_views} views at {samples.size}, the target has "
+                             f"{target.n_views} at {(w, h)}", field="samples")
+        row_ptr, sample_x = samples.row_ptr, samples.sample_x
+        face_at = np.empty((B, sample_x.shape[1]), np.int32)
     # Two maps per pass; more than two maps cost one more pass per further pair.
     for k0 in range(0, max(K, 1), 2):
         nk = min(2, K - k0)
         maps = target.maps if target.maps.shape[1] == 2 else np.ascontiguousarray(target.maps[:, k0 : k0 + 2])
+        # the sample visibility rides on the first pass only
+        out_face = face_at if k0 == 0 else np.empty((0, 1), np.int32)
         _silhouette_score_kernel(sv, f, view, w, h, bool(cull_backfaces), near, target.code, maps, nk,
-                                 area, overlap, pair, n_chunks(B))
+                                 area, overlap, pair, row_ptr, sample_x, out_face, n_chunks(B))
         dist[:, k0 : k0 + nk] = pair[:, :nk]
     obs_area = target.obs_area[view]
     out = {
@@ -469,6 +512,8 @@ def fused_silhouette_scores(
         "n_pixels": target.n_pixels[view],
         "dist_sum": dist[:, 0] if target.squeeze else dist,
     }
+    if samples is not None:
+        out["faces_at"] = face_at
     return {k: a.reshape(lead + a.shape[1:]) for k, a in out.items()}
 
 

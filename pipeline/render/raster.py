@@ -56,6 +56,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numba
 import numpy as np
@@ -74,8 +75,10 @@ __all__ = [
     "DEFAULT_NEAR",
     "GUARD_PX",
     "MODES",
+    "SampleRows",
     "SUBPIXEL",
     "SUBPIXEL_BITS",
+    "faces_at_samples",
     "render",
     "render_colour",
     "render_depth",
@@ -83,6 +86,7 @@ __all__ = [
     "render_silhouette",
     "render_textured",
     "render_visibility",
+    "sample_rows",
     "visible_faces_at",
 ]
 
@@ -560,12 +564,34 @@ def render_visibility(
     return face_img.reshape(lead + (h, w)), (depth_img.reshape(lead + (h, w)) if depth else None)
 
 
+@njit(cache=True, inline="always")
+def nearest_at_samples(xs, lo, hi, xl, xr, w0, w1, w2, s0, s1, s2, iz0, iz1, iz2, ra, t, fb,
+                       zbuf):  # pragma: no cover - compiled
+    """Z-test triangle ``t`` at the samples ``xs[lo:hi]`` (x ascending) of a row whose covered span is
+    ``[xl, xr]`` with edge values ``w0, w1, w2`` at ``xl`` (steps ``s0, s1, s2`` per pixel).
+
+    The z-buffer of :func:`zbuffer_pass` kept only at the samples: the same integer edge values, the
+    same 1/z and the same tie rule (the face drawn first stays), into ``fb`` (face, -1 = none yet)
+    and ``zbuf`` (1/z).
+    """
+    for k in range(lo, hi):
+        x = xs[k]
+        if x < xl:
+            continue
+        if x > xr:
+            break
+        d = x - xl
+        iz = (float(w0 + s0 * d) * iz0 + float(w1 + s1 * d) * iz1 + float(w2 + s2 * d) * iz2) * ra
+        if fb[k] < 0 or iz > zbuf[k]:
+            zbuf[k] = iz
+            fb[k] = t
+
+
 @njit(parallel=True, cache=True)
 def _faces_at_samples_kernel(sv, faces, view, w, h, cull, near, row_ptr, sample_x, out,
                              nc):  # pragma: no cover - compiled
-    # The z-buffer of :func:`zbuffer_pass`, kept only at each view's sample pixels: a triangle's row
-    # span visits the samples of that row (``row_ptr[v, y]:row_ptr[v, y + 1]``, x ascending) instead
-    # of every pixel, with the same integer edge values, the same 1/z and the same tie rule.
+    # A triangle's row span visits the samples of that row (``row_ptr[v, y]:row_ptr[v, y + 1]``, x
+    # ascending) instead of every pixel.
     B = sv.shape[0]
     V = sv.shape[1]
     F = faces.shape[0]
@@ -579,6 +605,7 @@ def _faces_at_samples_kernel(sv, faces, view, w, h, cull, near, row_ptr, sample_
         for b in range(c, B, nc):
             v = view[b]
             fb = out[b]
+            xs = sample_x[v]
             for k in range(S):
                 fb[k] = -1
             snap_vertices(sv[b], near, X, Y, IZ, ok)
@@ -608,18 +635,84 @@ def _faces_at_samples_kernel(sv, faces, view, w, h, cull, near, row_ptr, sample_
                                                   a2, b2, c2, k2)
                     if xl > xr:
                         continue
-                    for k in range(lo, hi):
-                        x = sample_x[v, k]
-                        if x < xl:
-                            continue
-                        if x > xr:
-                            break
-                        d = x - xl
-                        iz = (float(w0 + s0 * d) * iz0 + float(w1 + s1 * d) * iz1
-                              + float(w2 + s2 * d) * iz2) * ra
-                        if fb[k] < 0 or iz > zbuf[k]:
-                            zbuf[k] = iz
-                            fb[k] = t
+                    nearest_at_samples(xs, lo, hi, xl, xr, w0, w1, w2, s0, s1, s2, iz0, iz1, iz2, ra, t,
+                                       fb, zbuf)
+
+
+@dataclass(frozen=True)
+class SampleRows:
+    """Per-view pixel sample sets sorted into rows, the form the sample z-buffer kernels read.
+
+    Build it once per frame with :func:`sample_rows`.
+
+    Attributes
+    ----------
+    order : per view, (S_v,) int64: ``pixels[v][order[v]]`` is the view's set in ascending flat index.
+    sample_x : (Vw, S_max) int64 x of the sorted samples (zero-padded).
+    sample_y : (Vw, S_max) int64 y of the sorted samples (zero-padded).
+    row_ptr : (Vw, H + 1) int64: the samples of row ``y`` are ``row_ptr[v, y]:row_ptr[v, y + 1]``.
+    counts : (Vw,) int64 samples per view.
+    size : (width, height).
+    """
+
+    order: tuple[np.ndarray, ...]
+    sample_x: np.ndarray
+    sample_y: np.ndarray
+    row_ptr: np.ndarray
+    counts: np.ndarray
+    size: tuple[int, int]
+
+    @property
+    def n_views(self) -> int:
+        return len(self.order)
+
+
+def sample_rows(pixels: Sequence[object], size: Sequence[int]) -> SampleRows:
+    """Sort per-view flat pixel indices ``y * width + x`` (any order, no duplicates) into rows."""
+    w, h = _size(size)
+    idx = [np.asarray(p, dtype=np.int64).ravel() for p in pixels]
+    for v, p in enumerate(idx):
+        if p.size and (p.min() < 0 or p.max() >= w * h):
+            raise InputError(f"view {v}: pixel indices outside [0, {w * h})", field="pixels")
+    vw = len(idx)
+    smax = max(1, max((len(p) for p in idx), default=0))
+    order = tuple(np.argsort(p, kind="stable") for p in idx)
+    sample_x = np.zeros((vw, smax), np.int64)
+    sample_y = np.zeros((vw, smax), np.int64)
+    row_ptr = np.zeros((vw, h + 1), np.int64)
+    for v, (p, o) in enumerate(zip(idx, order, strict=True)):
+        sp = p[o]
+        sample_x[v, : len(sp)] = sp % w
+        sample_y[v, : len(sp)] = sp // w
+        row_ptr[v] = np.searchsorted(sp // w, np.arange(h + 1), side="left")
+    counts = np.array([len(p) for p in idx], np.int64)
+    return SampleRows(order, sample_x, sample_y, row_ptr, counts, (w, h))
+
+
+def faces_at_samples(
+    screen: object, faces: object, rows: SampleRows, *, cull_backfaces: bool = False,
+    near: float = DEFAULT_NEAR,
+) -> np.ndarray:
+    """The visible face at the sorted samples of ``rows``: ``(N, Vw, S_max)`` int32, -1 = background.
+
+    Entry ``[i, v, k]`` belongs to sample ``k`` of view ``v`` in ascending pixel order (the order
+    of ``rows.sample_x``); entries past ``rows.counts[v]`` are -1. :func:`visible_faces_at` returns
+    the same in the caller's order.
+    """
+    sv = as_array(screen, "screen", dtype=np.float64)
+    if sv.ndim != 4 or sv.shape[3] != 3:
+        raise InputError(f"expected (N, Vw, V, 3), got {sv.shape}", field="screen")
+    n, vw, nv, _ = sv.shape
+    if rows.n_views != vw:
+        raise InputError(f"expected {vw} pixel sets (one per view), got {rows.n_views}", field="pixels")
+    f = prepare_faces(faces, nv)
+    w, h = rows.size
+    flat = np.ascontiguousarray(sv.reshape(n * vw, nv, 3))
+    view = np.tile(np.arange(vw, dtype=np.int32), n)
+    out = np.empty((n * vw, rows.sample_x.shape[1]), np.int32)
+    _faces_at_samples_kernel(flat, f, view, w, h, bool(cull_backfaces), _check_near(near), rows.row_ptr,
+                             rows.sample_x, out, n_chunks(len(flat)))  # fmt: skip
+    return out.reshape(n, vw, -1)
 
 
 def visible_faces_at(
@@ -646,32 +739,14 @@ def visible_faces_at(
     sv = as_array(screen, "screen", dtype=np.float64)
     if sv.ndim != 4 or sv.shape[3] != 3:
         raise InputError(f"expected (N, Vw, V, 3), got {sv.shape}", field="screen")
-    n, vw, nv, _ = sv.shape
-    if len(pixels) != vw:
-        raise InputError(f"expected {vw} pixel sets (one per view), got {len(pixels)}", field="pixels")
-    f = prepare_faces(faces, nv)
-    w, h = _size(size)
-    idx = [np.asarray(p, dtype=np.int64).ravel() for p in pixels]
-    for v, p in enumerate(idx):
-        if p.size and (p.min() < 0 or p.max() >= w * h):
-            raise InputError(f"view {v}: pixel indices outside [0, {w * h})", field="pixels")
-    smax = max(1, max(len(p) for p in idx))
-    order = [np.argsort(p, kind="stable") for p in idx]
-    sample_x = np.zeros((vw, smax), np.int64)
-    row_ptr = np.zeros((vw, h + 1), np.int64)
-    for v, (p, o) in enumerate(zip(idx, order, strict=True)):
-        sp = p[o]
-        sample_x[v, : len(sp)] = sp % w
-        row_ptr[v] = np.searchsorted(sp // w, np.arange(h + 1), side="left")
-    flat = np.ascontiguousarray(sv.reshape(n * vw, nv, 3))
-    view = np.tile(np.arange(vw, dtype=np.int32), n)
-    out = np.empty((n * vw, smax), np.int32)
-    _faces_at_samples_kernel(flat, f, view, w, h, bool(cull_backfaces), _check_near(near), row_ptr, sample_x,
-                             out, n_chunks(len(flat)))  # fmt: skip
-    res = out.reshape(n, vw, smax)
+    if len(pixels) != sv.shape[1]:
+        raise InputError(f"expected {sv.shape[1]} pixel sets (one per view), got {len(pixels)}",
+                         field="pixels")
+    rows = sample_rows(pixels, size)
+    res = faces_at_samples(sv, faces, rows, cull_backfaces=cull_backfaces, near=near)
     result = []
-    for v, o in enumerate(order):
-        got = np.empty((n, len(o)), np.int32)
+    for v, o in enumerate(rows.order):
+        got = np.empty((sv.shape[0], len(o)), np.int32)
         got[:, o] = res[:, v, : len(o)]
         result.append(got)
     return result

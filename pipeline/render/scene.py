@@ -33,7 +33,7 @@ from pipeline.core.validate import as_array, check_trailing_shape
 from pipeline.render.raster import render_colour, render_silhouette, visible_faces_at
 
 __all__ = ["SENTINEL_L", "Projector", "Scene", "camera_arrays", "face_labels_from_vertex_labels",
-           "flatten_views", "project_vertices"]
+           "flatten_views", "perspective_weights", "project_vertices"]
 
 SENTINEL_L = -1000.0  # background L of the scene's model renders: marks uncovered pixels
 
@@ -233,6 +233,30 @@ class Scene:
         return img, img[..., 0] > SENTINEL_L / 2
 
 
+@nb.njit(cache=True, inline="always")
+def perspective_weights(sv, i0, i1, i2, px, py):  # pragma: no cover - numba
+    """Perspective-correct corner weights ``(q0, q1, q2, qs)`` of triangle ``(i0, i1, i2)`` of one
+    render's screen vertices ``sv (V, 3)`` at pixel centre ``(px, py)``: an attribute there is
+    ``(q0 a0 + q1 a1 + q2 a2) / qs``. Vertices are snapped to the rasteriser's 1/256 pixel grid, as
+    it interpolates."""
+    x0 = np.floor(sv[i0, 0] * 256.0 + 0.5) / 256.0
+    y0 = np.floor(sv[i0, 1] * 256.0 + 0.5) / 256.0
+    x1 = np.floor(sv[i1, 0] * 256.0 + 0.5) / 256.0
+    y1 = np.floor(sv[i1, 1] * 256.0 + 0.5) / 256.0
+    x2 = np.floor(sv[i2, 0] * 256.0 + 0.5) / 256.0
+    y2 = np.floor(sv[i2, 1] * 256.0 + 0.5) / 256.0
+    z0, z1, z2 = sv[i0, 2], sv[i1, 2], sv[i2, 2]
+    den = (y1 - y2) * (x0 - x2) + (x2 - x1) * (y0 - y2)
+    if den == 0.0:
+        w0 = w1 = 1.0 / 3.0
+    else:
+        w0 = ((y1 - y2) * (px - x2) + (x2 - x1) * (py - y2)) / den
+        w1 = ((y2 - y0) * (px - x2) + (x0 - x2) * (py - y2)) / den
+    w2 = 1.0 - w0 - w1
+    q0, q1, q2 = w0 / z0, w1 / z1, w2 / z2
+    return q0, q1, q2, q0 + q1 + q2
+
+
 @nb.njit(cache=True, parallel=True)
 def _colours_at_pixels(face_at, screen, faces, colours, pix, width, bg, out):  # pragma: no cover - numba
     """Perspective-correct vertex-colour interpolation at pixel centres ``pix`` of their visible faces
@@ -247,25 +271,7 @@ def _colours_at_pixels(face_at, screen, faces, colours, pix, width, bg, out):  #
                 for k in range(c):
                     out[i, s, k] = bg[s, k]
                 continue
-            px = float(p % width)
-            py = float(p // width)
             i0, i1, i2 = faces[f, 0], faces[f, 1], faces[f, 2]
-            # vertices snapped to the rasteriser's 1/256 pixel grid, as it interpolates
-            x0 = np.floor(screen[i, i0, 0] * 256.0 + 0.5) / 256.0
-            y0 = np.floor(screen[i, i0, 1] * 256.0 + 0.5) / 256.0
-            x1 = np.floor(screen[i, i1, 0] * 256.0 + 0.5) / 256.0
-            y1 = np.floor(screen[i, i1, 1] * 256.0 + 0.5) / 256.0
-            x2 = np.floor(screen[i, i2, 0] * 256.0 + 0.5) / 256.0
-            y2 = np.floor(screen[i, i2, 1] * 256.0 + 0.5) / 256.0
-            z0, z1, z2 = screen[i, i0, 2], screen[i, i1, 2], screen[i, i2, 2]
-            den = (y1 - y2) * (x0 - x2) + (x2 - x1) * (y0 - y2)
-            if den == 0.0:
-                w0 = w1 = 1.0 / 3.0
-            else:
-                w0 = ((y1 - y2) * (px - x2) + (x2 - x1) * (py - y2)) / den
-                w1 = ((y2 - y0) * (px - x2) + (x0 - x2) * (py - y2)) / den
-            w2 = 1.0 - w0 - w1
-            q0, q1, q2 = w0 / z0, w1 / z1, w2 / z2
-            qs = q0 + q1 + q2
+            q0, q1, q2, qs = perspective_weights(screen[i], i0, i1, i2, float(p % width), float(p // width))
             for k in range(c):
                 out[i, s, k] = (q0 * colours[i0, k] + q1 * colours[i1, k] + q2 * colours[i2, k]) / qs
