@@ -1,7 +1,8 @@
 #!/usr/bin/env python
 """Seconds per frame of the tracker at 200 x 10 x 4 views, 320 px, CMA-ES, per likelihood, from the
 session's true subject: one warm-up frame (compilation, first-frame set-up), then frames 1-3. Run once
-per checkout (PYTHONPATH) on the same machine back to back and compare the ratios.
+per checkout (PYTHONPATH) on the same machine back to back and compare the ratios. Besides the wall
+clock it records the process CPU time per frame (all threads), which a loaded machine disturbs less.
 
 Usage: speed_bench.py SESSION OUT.json LIKELIHOOD [LIKELIHOOD ...]
 """
@@ -10,6 +11,7 @@ import json
 import shutil
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 from pipeline.track.run import track_session
@@ -25,8 +27,10 @@ with tempfile.TemporaryDirectory() as tmp:
         for folder in (warm, run):
             shutil.rmtree(folder, ignore_errors=True)
         track_session(session, subject, warm, cfg, frames="0:1")
+        cpu = time.process_time()
         rep = track_session(session, subject, run, cfg, frames="1:4")
         results[lik] = {"s_per_frame": rep["totals"]["seconds_per_frame"],
+                        "cpu_s_per_frame": (time.process_time() - cpu) / 3,
                         "mpjpe_mm": rep["evaluation"]["mpjpe_mean_mm"]}  # fmt: skip
         print(lik, results[lik], flush=True)
 Path(out).write_text(json.dumps(results, indent=1), encoding="utf-8")
