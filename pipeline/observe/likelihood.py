@@ -25,6 +25,8 @@ names of ``mocap track --likelihood``):
 - ``gradual``     :class:`GradualSampling`: silhouette XOR (optionally + colour) on the gradual
   sample sets (Alg. 12);
 - ``compressive`` :class:`CompressiveLikelihood`: eq. 7.3.4 with the multilevel schedule 7.3.6;
+- ``compressive_single``: the same, single level (``K`` and ``M`` fixed, :func:`compressive.single_level`);
+- ``cie94``       :class:`ColourDeltaE` with the CIE94 difference instead of CIEDE2000;
 - ``keypoints``   :class:`KeypointReprojection`: robust (Geman-McClure), visibility-weighted
   reprojection error of the model's landmark points against the observed 2D landmarks (#15);
 - :class:`WeightedSum`: ``sum_i w_i E_i``, sharing one scene;
@@ -432,6 +434,36 @@ class CompressiveLikelihood(_Synthesising):
         return out.mean(axis=1)
 
 
+def landmark_targets(xy: np.ndarray, visibility: np.ndarray,
+                     min_visibility: float = 0.3) -> tuple[np.ndarray, np.ndarray]:
+    """The observed landmarks the model's points are compared with: ``xy (Vw, 33, 2)`` and
+    ``visibility (Vw, 33)`` -> ``(Vw, L, 2)`` pixels and ``(Vw, L)`` weights (0: not used)."""
+    observed = np.asarray(xy, dtype=np.float64)[:, MODEL_INDICES]
+    vis = np.asarray(visibility, dtype=np.float64)[:, MODEL_INDICES]
+    w = np.where(np.isfinite(observed).all(-1), vis, 0.0)
+    return observed, np.where(w >= min_visibility, w, 0.0)
+
+
+def landmark_pixel_errors(poses: np.ndarray, observed: np.ndarray, weights: np.ndarray, cameras: Sequence,
+                          skeleton, offsets: np.ndarray) -> np.ndarray:
+    """(N, Vw, L) full-resolution pixel distances of the model's landmark points from ``observed``
+    (:func:`landmark_targets`), NaN where a landmark is not used or behind the camera. Needs no image:
+    the tracker's report computes it for every frame without observing the frames again."""
+    pts = model_points(_poses(poses), skeleton, offsets)  # (N, L, 3)
+    # a few points per view: the camera's numpy steps (world -> camera -> pixels); the parallel
+    # kernel of project_points costs more in thread start-up than in work here (14 ms a call)
+    out = []
+    for v, cam in enumerate(cameras):
+        local = cam.world_to_camera(pts)  # (N, L, 3)
+        px, depth = cam.camera_points_to_pixels(local), local[..., 2]
+        e = np.linalg.norm(px - np.nan_to_num(observed[v])[None], axis=-1)
+        e[(depth <= 0) | ~np.isfinite(e)] = np.nan
+        out.append(e)
+    err = np.stack(out, axis=1)  # (N, Vw, L)
+    err[:, weights <= 0] = np.nan
+    return err
+
+
 class KeypointReprojection(Likelihood):
     """Robust reprojection error of the model's landmark points against observed 2D landmarks.
 
@@ -475,9 +507,7 @@ class KeypointReprojection(Likelihood):
         self.skeleton = skeleton
         self.offsets = default_offsets(skeleton) if offsets is None else np.asarray(offsets, dtype=np.float64)
         self.cameras = list(cameras)
-        self.observed = xy[:, MODEL_INDICES]  # (Vw, L, 2)
-        w = np.where(np.isfinite(self.observed).all(-1), vis[:, MODEL_INDICES], 0.0)
-        self.weights = np.where(w >= min_visibility, w, 0.0)  # (Vw, L)
+        self.observed, self.weights = landmark_targets(xy, vis, min_visibility)  # (Vw, L, 2), (Vw, L)
         self.scale = np.array([float(np.hypot(*c.size)) for c in cameras])  # (Vw,) diagonals
         self.sigma, self.sigma_wide, self.wide_layers = float(sigma), float(sigma_wide), int(wide_layers)
         self.set_layer(0)
@@ -494,19 +524,8 @@ class KeypointReprojection(Likelihood):
 
     def pixel_errors(self, poses: np.ndarray) -> np.ndarray:
         """(N, Vw, L) distances in full-resolution pixels, NaN where a landmark is not used."""
-        pts = model_points(_poses(poses), self.skeleton, self.offsets)  # (N, L, 3)
-        # a few points per view: the camera's numpy steps (world -> camera -> pixels); the parallel
-        # kernel of project_points costs more in thread start-up than in work here (14 ms a call)
-        out = []
-        for v, cam in enumerate(self.cameras):
-            local = cam.world_to_camera(pts)  # (N, L, 3)
-            px, depth = cam.camera_points_to_pixels(local), local[..., 2]
-            e = np.linalg.norm(px - np.nan_to_num(self.observed[v])[None], axis=-1)
-            e[(depth <= 0) | ~np.isfinite(e)] = np.nan
-            out.append(e)
-        err = np.stack(out, axis=1)  # (N, Vw, L)
-        err[:, self.weights <= 0] = np.nan
-        return err
+        return landmark_pixel_errors(poses, self.observed, self.weights, self.cameras, self.skeleton,
+                                     self.offsets)  # fmt: skip
 
     def energy_of(self, poses: np.ndarray, screen: np.ndarray | None) -> np.ndarray:
         err = self.pixel_errors(poses)  # (N, Vw, L)
@@ -624,15 +643,34 @@ class LikelihoodEntry:
     keypoints: bool = False
 
 
+class ColourCIE94(ColourDeltaE):
+    """:class:`ColourDeltaE` with the CIE94 difference (6.2: the thesis compares Lab, CIE94, CIEDE2000)."""
+
+    def __init__(self, obs: FrameObservations, scene: Scene, n_samples: int | None = 2000,
+                 margin: float = 0.15, rng: np.random.Generator | int | None = 0) -> None:
+        super().__init__(obs, scene, "cie94", n_samples, margin, rng)
+
+
+class CompressiveSingleLevel(CompressiveLikelihood):
+    """:class:`CompressiveLikelihood` with the single-level schedule (7.3.2: K = 30000, M = 16583)."""
+
+    name = "compressive_single"
+
+    def __init__(self, obs: FrameObservations, scene: Scene, layers: int = 10, **kwargs: object) -> None:
+        super().__init__(obs, scene, schedule=cs.single_level(layers), **kwargs)  # type: ignore[arg-type]
+
+
 # The one table of likelihood names: ``mocap track --likelihood``, the add-on and the tracker read it.
 LIKELIHOODS: dict[str, LikelihoodEntry] = {
     "silhouette": LikelihoodEntry(RelaxedSilhouette),
     "xor": LikelihoodEntry(SilhouetteXOR),
     "colour": LikelihoodEntry(ColourLab, 1.0 / 400.0, colour=True),
     "ciede2000": LikelihoodEntry(ColourDeltaE, 1.0 / 20.0, colour=True),
+    "cie94": LikelihoodEntry(ColourCIE94, 1.0 / 20.0, colour=True),
     "mi": LikelihoodEntry(MutualInformationLikelihood, colour=True),
     "gradual": LikelihoodEntry(GradualSampling),
     "compressive": LikelihoodEntry(CompressiveLikelihood, colour=True),
+    "compressive_single": LikelihoodEntry(CompressiveSingleLevel, colour=True),
     # bounded per landmark (Geman-McClure). Measured on a 200x150 synthetic walk, 1 px landmark noise,
     # 200 poses around the truth (0.1 rad, 3 cm): the keypoint term rises 0.21-0.19 from the truth, the
     # relaxed silhouette 1.39 (before #12's silhouettes) / 1.74 (after). Weight 3 brings the two within
@@ -663,4 +701,6 @@ def make_likelihood(name: str, obs: FrameObservations, scene: Scene, layers: int
             kwargs["config"] = GradualConfig(layers=layers, blur_layers=min(3, max(layers - 1, 0)))
         elif cls is CompressiveLikelihood and "schedule" not in kwargs:
             kwargs["schedule"] = cs.CompressiveSchedule(layers=layers)
+        elif cls is CompressiveSingleLevel:
+            kwargs["layers"] = layers
     return cls(obs, scene, **kwargs)  # type: ignore[arg-type]
