@@ -34,11 +34,11 @@ from pipeline.core.errors import InputError
 from pipeline.core.validate import as_array
 from pipeline.render.raster import (
     DEFAULT_NEAR,
-    SUBPIXEL,
     SampleRows,
     _check_near,
     corner_values,
     corner_weights,
+    depth_setup,
     edge_setup,
     n_chunks,
     nearest_at_samples,
@@ -310,13 +310,7 @@ def _silhouette_score_kernel(sv, faces, view, w, h, cull, near, code, maps, nmap
                 if not valid:
                     continue
                 if vis:
-                    iz0 = IZ[i0]
-                    iz1 = IZ[i1]
-                    iz2 = IZ[i2]
-                    ra = 1.0 / float(tri_area)
-                    s0 = a0 * SUBPIXEL
-                    s1 = a1 * SUBPIXEL
-                    s2 = a2 * SUBPIXEL
+                    iz0, iz1, iz2, ra, s0, s1, s2 = depth_setup(IZ, i0, i1, i2, tri_area, a0, a1, a2)
                 for y in range(ymin, ymax + 1):
                     xl, xr, w0, w1, w2 = row_span(y, xmin, xmax, a0, b0, c0, k0, a1, b1, c1, k1,
                                                   a2, b2, c2, k2)

@@ -209,6 +209,13 @@ def row_span(y, xmin, xmax, a0, b0, c0, k0, a1, b1, c1, k1, a2, b2, c2, k2):  # 
 
 
 @njit(cache=True, inline="always")
+def depth_setup(IZ, i0, i1, i2, area, a0, a1, a2):  # pragma: no cover - compiled
+    """Per-triangle constants of the interpolated depth: the corners' ``1/z``, ``1/area`` and the
+    edge values' steps per pixel, ``(iz0, iz1, iz2, ra, s0, s1, s2)``."""
+    return IZ[i0], IZ[i1], IZ[i2], 1.0 / float(area), a0 * SUBPIXEL, a1 * SUBPIXEL, a2 * SUBPIXEL
+
+
+@njit(cache=True, inline="always")
 def corner_weights(X, Y, i0, i1, i2, px, py):  # pragma: no cover - compiled
     """Oriented edge values ``(w0, w1, w2, area)`` of a triangle at pixel ``(px, py)`` (exact ints)."""
     S = SUBPIXEL
@@ -320,13 +327,7 @@ def zbuffer_pass(svb, faces, near, cull, w, h, X, Y, IZ, ok,  # pragma: no cover
          area) = edge_setup(X, Y, i0, i1, i2, cull, w, h)
         if not valid:
             continue
-        iz0 = IZ[i0]
-        iz1 = IZ[i1]
-        iz2 = IZ[i2]
-        ra = 1.0 / float(area)
-        s0 = a0 * SUBPIXEL
-        s1 = a1 * SUBPIXEL
-        s2 = a2 * SUBPIXEL
+        iz0, iz1, iz2, ra, s0, s1, s2 = depth_setup(IZ, i0, i1, i2, area, a0, a1, a2)
         for y in range(ymin, ymax + 1):
             xl, xr, w0, w1, w2 = row_span(y, xmin, xmax, a0, b0, c0, k0, a1, b1, c1, k1,
                                           a2, b2, c2, k2)
@@ -619,13 +620,7 @@ def _faces_at_samples_kernel(sv, faces, view, w, h, cull, near, row_ptr, sample_
                  area) = edge_setup(X, Y, i0, i1, i2, cull, w, h)
                 if not valid:
                     continue
-                iz0 = IZ[i0]
-                iz1 = IZ[i1]
-                iz2 = IZ[i2]
-                ra = 1.0 / float(area)
-                s0 = a0 * SUBPIXEL
-                s1 = a1 * SUBPIXEL
-                s2 = a2 * SUBPIXEL
+                iz0, iz1, iz2, ra, s0, s1, s2 = depth_setup(IZ, i0, i1, i2, area, a0, a1, a2)
                 for y in range(ymin, ymax + 1):
                     lo = row_ptr[v, y]
                     hi = row_ptr[v, y + 1]
