@@ -134,6 +134,7 @@ class FitInfo:
     xor_before: list[int] = field(default_factory=list)
     xor_after: list[int] = field(default_factory=list)
     segments: list[str] = field(default_factory=list)
+    xor_frames: list[list[int]] = field(default_factory=list)  # per frame of a multi-frame fit
 
     def to_dict(self) -> dict:
         return {
@@ -144,6 +145,7 @@ class FitInfo:
             "xor_before": self.xor_before,
             "xor_after": self.xor_after,
             "segments": self.segments,
+            **({"xor_frames": self.xor_frames} if len(self.xor_frames) > 1 else {}),
         }
 
 
@@ -385,6 +387,20 @@ def discrete_energy_reference(
     return float(np.sum((model - obs) ** 2)) + smooth + order
 
 
+def _frames(
+    layout: NeedleLayout, pose: np.ndarray, cameras: Sequence[Camera], masks: object
+) -> tuple[np.ndarray, list[np.ndarray]]:
+    """The fit's frames: (F, D) poses and F stacks of (n_views, H, W) 0/1 masks. One frame is a
+    (D,) pose with (n_views, H, W) masks; several are (F, D) poses with (F, n_views, H, W) masks."""
+    poses = layout.skeleton.check_poses(pose, "pose")
+    m = np.asarray(masks)
+    if np.ndim(pose) == 1:
+        m = m[None]
+    if m.ndim != 4 or len(m) != len(poses):
+        raise InputError(f"expected masks for {len(poses)} frame(s), got shape {m.shape}", field="masks")
+    return poses, [_check_masks(f, cameras) for f in m]
+
+
 @_serial
 def fit_discrete(
     layout: NeedleLayout,
@@ -403,32 +419,42 @@ def fit_discrete(
     ----------
     layout : the needle layout (the skeleton with the subject's proportions).
     lengths : (N,) starting needle lengths, metres.
-    pose : (D,) the known pose.
-    cameras : the views; masks : (n_views, H, W) observed silhouettes (non-zero = foreground).
+    pose : (D,) the known pose, or (F, D) the known poses of F frames: the energy is then the mean
+        of eq. 4.3.1 over the frames (one body for all, so that no one pose decides a needle: a
+        needle hidden or foreshortened in one frame is seen in another; issue 16).
+    cameras : the views; masks : (n_views, H, W) observed silhouettes (non-zero = foreground), or
+        (F, n_views, H, W) with F poses.
     segments : names of the segments to fit (default all, in layout order).
     config : :class:`NeedleFitConfig`.
 
     Returns
     -------
-    lengths : (N,) fitted lengths; info : :class:`FitInfo`.
+    lengths : (N,) fitted lengths; info : :class:`FitInfo` (``xor_before`` / ``xor_after`` of the
+    first frame; ``xor_frames`` per frame and view after the fit).
     """
     config = config or NeedleFitConfig()
     cameras = list(cameras)
-    obs = _check_masks(masks, cameras)
+    poses, obs = _frames(layout, pose, cameras, masks)
     L = np.clip(layout.check_lengths(lengths), config.c_min, config.c_max)
-    posed = PosedNeedles(layout, pose, cameras)
+    posed = [PosedNeedles(layout, p, cameras) for p in poses]
     info = FitInfo("powell", segments=[layout.part_names[k] for k in _segment_ids(layout, segments)])
-    info.xor_before = xor_per_view(posed.silhouettes(L), obs)
+    info.xor_before = xor_per_view(posed[0].silhouettes(L), obs[0])
     t0, c0 = time.perf_counter(), time.process_time()
     seg_ids = _segment_ids(layout, segments)
-    W, H = posed.size
     projector = Projector(cameras)
     total = config.rounds * len(seg_ids)
     done = 0
     for _ in range(config.rounds):
         for k in seg_ids:
             sl = layout.segment_slices[k]
-            energy, count = segment_energy(posed, L, k, obs, config, projector)
+            terms = [
+                segment_energy(pf, L, k, of, config, projector) for pf, of in zip(posed, obs, strict=True)
+            ]
+
+            # the mean over the frames of eq. 4.3.1 (one frame: eq. 4.3.1 itself)
+            def energy(x: np.ndarray, terms=terms) -> float:
+                return sum(e(x) for e, _ in terms) / len(terms)
+
             res = minimize(
                 energy,
                 L[sl],
@@ -437,13 +463,14 @@ def fit_discrete(
                 options={"xtol": config.xtol, "ftol": config.ftol, "maxfev": config.max_evaluations},
             )
             L[sl] = np.clip(res.x, config.c_min, config.c_max)
-            info.evaluations += count[0]
+            info.evaluations += terms[0][1][0]
             done += 1
-            log.debug("powell %s: E %.1f after %d evaluations", layout.part_names[k], res.fun, count[0])
+            log.debug("powell %s: E %.1f after %d evaluations", layout.part_names[k], res.fun, terms[0][1][0])
             report(progress, done, total, f"needles {layout.part_names[k]}")
     info.seconds = time.perf_counter() - t0
     info.cpu_seconds = time.process_time() - c0
-    info.xor_after = xor_per_view(posed.silhouettes(L), obs)
+    info.xor_frames = [xor_per_view(pf.silhouettes(L), of) for pf, of in zip(posed, obs, strict=True)]
+    info.xor_after = info.xor_frames[0]
     return L, info
 
 
@@ -631,13 +658,16 @@ def fit_needles(
     progress: Progress | None = None,
 ) -> tuple[np.ndarray, list[FitInfo]]:
     """Run the fit(s) ``method`` (``"powell"``, ``"lm"`` or ``"lm+powell"``) from ``lengths``
-    (default the layout's initial profile); returns the lengths and the per-stage infos."""
+    (default the layout's initial profile); returns the lengths and the per-stage infos. With (F, D)
+    poses and (F, n_views, H, W) masks the discrete fit scores all F frames (:func:`fit_discrete`);
+    the continuous one, whose correspondences belong to one pose, fits the first."""
     if method not in METHODS:
         raise InputError(f"method must be one of {METHODS}, not {method!r}", field="method")
     L = layout.initial_lengths() if lengths is None else layout.check_lengths(lengths)
     infos = []
     if method in ("lm", "lm+powell"):
-        L, info = fit_continuous(layout, L, pose, cameras, masks, segments=segments, config=config,
+        poses, obs = _frames(layout, pose, cameras, masks)
+        L, info = fit_continuous(layout, L, poses[0], cameras, obs[0], segments=segments, config=config,
                                  progress=progress)  # fmt: skip
         infos.append(info)
     if method in ("powell", "lm+powell"):

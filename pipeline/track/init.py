@@ -63,6 +63,8 @@ import numpy as np
 
 from pipeline.body.limits import load_joint_limits
 from pipeline.body.loader import Body, capsule_subject, load_body, save_capsule_subject
+from pipeline.body.needle import NeedleLayout, needle_layout, save_needle_subject
+from pipeline.body.needle_fit import fit_needles
 from pipeline.body.skeleton import load_skeleton
 from pipeline.core.atomic import check_output_path
 from pipeline.core.errors import InputError
@@ -76,7 +78,6 @@ from pipeline.optimise import CMAES, Bounds, CMAAnnealing
 from pipeline.render.scene import Scene
 from pipeline.track.anchor import AnchorConfig, FixedShape, plan_candidates, select_anchor, write_anchor
 from pipeline.track.keypoint_seed import frame_landmarks, seed_pose
-from pipeline.track.needle_init import fit_needle_subject
 from pipeline.track.overlay import contour_overlay, model_silhouettes, write_png
 from pipeline.track.shape_fit import (
     MAX_PROBE,
@@ -706,6 +707,121 @@ def initialise(
     return InitResult(body, features, pose, stages, offsets, shape_record)
 
 
+NEEDLE_ROUNDS = 2  # rounds of needle fit + pose refit on the needle body (then a last needle fit)
+
+
+@dataclass
+class NeedleInit:
+    """Outcome of :func:`fit_needle_body`: the needle ``layout`` and ``lengths``, the ``body``, the
+    shape frames' ``poses`` on it (the fitted frame first), one record per round."""
+
+    layout: NeedleLayout
+    lengths: np.ndarray
+    body: Body
+    frames: list[int]
+    poses: np.ndarray
+    rounds: list[dict]
+    infos: list
+
+
+def fit_needle_body(
+    observer: Observer,
+    frame: int,
+    result: InitResult,
+    config: InitConfig,
+    *,
+    keypoints: SessionKeypoints | None = None,
+    rounds: int = NEEDLE_ROUNDS,
+    progress: Progress | None = None,
+    snapshots: Path | None = None,
+) -> NeedleInit:
+    """The needle body (thesis 4.3.1) fitted with the data-driven body's stages (issue 16).
+
+    ``result`` is :func:`initialise` on the capsule body (:class:`CapsuleShape`): its pose hierarchy
+    (stages 1-5, seeded by the landmarks where the session has them) on the shape frames, and its
+    height fitted over them. Then ``rounds`` rounds of
+
+    1. the needles (eq. 4.3.1, Powell) fitted over all the shape frames at once, their poses held
+       (:func:`pipeline.body.needle_fit.fit_discrete` with several poses), to the frames' sharp
+       silhouettes (:class:`SharpSilhouettes`; the downscaled subtraction makes a fat body);
+    2. every shape frame's pose refitted on the needle body: the whole-pose CMA-ES (stage 5) from its
+       pose, and in the first round also the whole hierarchy (stages 1-5) from scratch; the lower XOR
+       wins. The capsule's limbs are round and its torso generic: on the raster walk its arms settled
+       inside the torso (elbows 250 mm off) where the needle body's hierarchy finds them;
+
+    and a last needle fit on the final poses. The thesis fits the needles to one frame with the pose
+    known (4.4.1); with the pose estimated, one frame's errors go into the needles and back.
+    ``frame``: the fitted frame (the only one when ``config.fit_shape`` is off).
+    """
+    sk = result.body.skeleton
+    cams = observer.cameras
+    shape_fit = result.shape_fit or {}
+    per_frame = shape_fit.get("per_frame") or []
+    frames = [int(r["frame"]) for r in per_frame] or [int(frame)]  # the fitted frame first
+    poses = np.stack([np.asarray(r["pose"], dtype=np.float64) for r in per_frame] or [result.pose])
+    seeded = [bool(r.get("seeded")) for r in per_frame] or [False]
+    sharp = SharpSilhouettes(observer)
+    frames_obs = [sharp.observe(f) for f in frames]
+    masks = np.stack([o.masks for o in frames_obs])
+    layout = needle_layout(sk)
+    limits = load_joint_limits(sk)
+    bounds = Bounds(limits.lower, limits.upper)
+    rng = np.random.default_rng(config.seed + 1)
+    lengths = None
+    records: list[dict] = []
+    infos = []
+    height = float(sk.rest_positions[:, 2].max())
+    steps = rounds * (len(frames) + 1) + 1
+    done = [0]
+
+    def tick(name: str) -> None:
+        done[0] += 1
+        report(progress, done[0], steps, name)
+
+    def xor_of(body: Body, k: int) -> Likelihood:
+        scene = Scene(body.pose_vertices, cams, body.mesh.faces, cull_backfaces=body.mesh.is_closed)
+        kp = keypoints if seeded[k] else None  # the keypoint term where the frame was seeded (as init)
+        lik = _with_keypoints(make_likelihood(config.fit_energy, frames_obs[k], scene), frames_obs[k], scene,
+                              kp, frames[k], observer.session.cameras, sk)  # fmt: skip
+        lik.set_layer(config.layers - 1)
+        return lik
+
+    for r in range(rounds + 1):
+        lengths, fit = fit_needles(layout, poses, cams, masks, lengths=lengths)
+        infos = fit
+        tick(f"needles round {r}")
+        body = Body(sk, layout.mesh(lengths), "needle", poses[0])
+        if r == rounds:
+            break
+        record = {"round": r, "xor_frames": fit[-1].xor_frames or [fit[-1].xor_after], "frames": []}
+        for k, f in enumerate(frames):
+            lik = xor_of(body, k)
+            before = float(lik(poses[k][None])[0])
+            evals = config.refine_evals if k == 0 else config.shape_pose_evals
+            p, e = poses[k], before
+            if evals > 0:
+                p, e = whole_pose(lik, poses[k], bounds, sk, evals=evals, restarts=1, rng=rng,
+                                  sigma=config.refine_sigma, popsize=config.refine_popsize)  # fmt: skip
+            source = "whole_pose"
+            if r == 0:
+                fp = fit_pose(observer, f, body, config, rng, obs=frames_obs[k], keypoints=keypoints,
+                              height=height, refine_restarts=None if k == 0 else 1)  # fmt: skip
+                e_h = float(lik(fp.pose[None])[0])
+                if e_h < e:
+                    p, e, source = fp.pose, e_h, "hierarchy"
+            poses[k] = p
+            record["frames"].append({"frame": f, "energy_before": before, "energy": e, "from": source})
+            log.info("needle round %d, frame %d: XOR %.4f -> %.4f (%s)", r, f, before, e, source)
+            tick(f"needle round {r}: frame {f} pose")
+        records.append(record)
+    if snapshots is not None:
+        verts = body.pose_vertices(poses[:1])[0]
+        write_png(snapshots / "needle.png",
+                  contour_overlay(observer.images(frames[0]), model_silhouettes(verts, body.mesh.faces, cams),
+                                  frames_obs[0].masks))  # fmt: skip
+    return NeedleInit(layout, lengths, body, frames, poses, records, infos)
+
+
 def travel_direction(
     observer: Observer, frame: int, step: int = 10, min_distance: float = 0.2
 ) -> np.ndarray | None:
@@ -837,10 +953,14 @@ def run_init(
         result = initialise(
             observer, frame, shape, config, snapshots=snaps, progress=progress, keypoints=keypoints
         )
+        needle = None
         if body == "needle":
-            fit_needle_subject(
-                observer, frame, result.pose, skeleton=result.body.skeleton, out=out, progress=progress
-            )
+            needle = fit_needle_body(observer, frame, result, config, keypoints=keypoints, progress=progress,
+                                     snapshots=snaps)  # fmt: skip
+            result.pose = needle.poses[0]
+            extra = {"frames": needle.frames, "rounds": needle.rounds,
+                     "stages": [i.to_dict() for i in needle.infos]}  # fmt: skip
+            save_needle_subject(needle.layout, needle.lengths, out, result.pose, extra=extra)
             result.body = load_body(out)
         else:
             shape.save(result.body, result.features, result.pose, out)
@@ -856,6 +976,8 @@ def run_init(
             "silhouettes": observer.silhouette_report(),
             "landmarks": keypoints is not None,
         }
+        if needle is not None:
+            summary["needle_fit"] = {"frames": needle.frames, "rounds": needle.rounds}
         choice = None
         if anchor is not None:
 
