@@ -35,8 +35,11 @@ a benchmark should measure its inputs, not change them.
 Sessions: the benchmark sessions of ``mocap bench sessions`` where they exist (``--sessions``), else
 raster sessions made here from the CMU walk (12_01) and jumps / turn (01_01). Each session is tracked
 from ``mocap init`` on its first frame, as a user would, run once per session and evidence (the
-silhouette source, with or without landmarks) and kept in ``WORK/init/<session>/<evidence>``;
-``--from-truth`` tracks from the true subject and first pose (``SESSION/gt/subject``) instead, so
+silhouette source, with or without landmarks) and body and kept in
+``WORK/init/<session>/<evidence>[+needle]``: ``--bodies pca needle`` runs every configuration from
+the data-driven body (4.3.2, ``mocap init --body pca``, the default) and from the needle body (4.3.1,
+``--body needle``; rows ``CONFIG+needle``), same sessions, frames and seed; ``--from-truth``
+tracks from the true subject and first pose (``SESSION/gt/subject``) instead, so
 the figures measure tracking alone. Seconds per frame are wall-clock on the machine of the run, with
 the number of evaluations per frame alongside. The baselines need no init and no subject.
 """
@@ -82,6 +85,7 @@ BASELINES: dict[str, dict] = {
     "triangulate": {},
     "triangulate_filtered": {"lowpass_hz": 6.0},
 }
+BODIES = ("pca", "needle")  # mocap init --body: the data-driven body (4.3.2) and the needle body (4.3.1)
 THESIS_CONFIGS = [name for name in CONFIGS if not name.startswith(("cmaes_", "cma1_"))]
 SILHOUETTE_CHOICES = ("auto", "masks", "background")
 
@@ -110,6 +114,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--size", default="640x480", help="image size of sessions made here")
     parser.add_argument("--work", type=Path, help="folder for sessions and outputs (default: a temp dir)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--bodies", nargs="+", choices=BODIES, default=["pca"],
+                        help="bodies mocap init fits (default pca; `--bodies pca needle` tracks each "
+                             "configuration from both, the needle rows named CONFIG+needle)")  # fmt: skip
     parser.add_argument("--from-truth", action="store_true",
                         help="track from the true subject and first pose instead of mocap init")  # fmt: skip
     parser.add_argument("--silhouettes", choices=SILHOUETTE_CHOICES,
@@ -132,14 +139,16 @@ def _make_sessions(work: Path, frames: int, size: tuple[int, int], seed: int) ->
     return out
 
 
-def _initialise(session: Path, work: Path, silhouettes: str, landmarks: bool) -> Path:
-    """``mocap init`` on frame 0 (MakeHuman shape space body) with the given evidence, cached in
-    ``WORK/init/<session>/<silhouettes>[+landmarks]``."""
+def _initialise(session: Path, work: Path, silhouettes: str, landmarks: bool, body: str = "pca") -> Path:
+    """``mocap init`` on frame 0 (``body``: the MakeHuman shape space body, or the needle body) with
+    the given evidence, cached in ``WORK/init/<session>/<silhouettes>[+landmarks][+needle]``."""
     from pipeline.track.init import InitConfig, run_init
 
-    out = work / "init" / session.name / (silhouettes + ("+landmarks" if landmarks else ""))
+    name = silhouettes + ("+landmarks" if landmarks else "") + ("" if body == "pca" else f"+{body}")
+    out = work / "init" / session.name / name
     if not (out / "subject.json").is_file():
-        summary = run_init(session, out, config=InitConfig(silhouettes=silhouettes, landmarks=landmarks))
+        summary = run_init(session, out, body=body,
+                           config=InitConfig(silhouettes=silhouettes, landmarks=landmarks))  # fmt: skip
         print(f"init {session.name} ({out.name}): standing height {summary['standing_height_m']:.3f} m "
               f"(true {summary.get('true_height_m', float('nan')):.3f} m)")  # fmt: skip
     return out
@@ -185,7 +194,7 @@ def _per_frame_mm(joints_csv: Path, session: Path) -> list[float]:
     ).per_frame_mm.tolist()
 
 
-def _summary(name: str, per_session: list[dict], args: argparse.Namespace) -> dict:
+def _summary(name: str, per_session: list[dict], args: argparse.Namespace, base: str | None = None) -> dict:
     import numpy as np
 
     done = [r for r in per_session if r["mpjpe_mean_mm"] is not None]
@@ -199,12 +208,12 @@ def _summary(name: str, per_session: list[dict], args: argparse.Namespace) -> di
         "mpjpe_std_mm": float(np.sqrt(np.mean(stds**2 + (means - means.mean()) ** 2))) if all_done else None,
         "mpjpe_max_mm": float(max(r["mpjpe_max_mm"] for r in done)) if all_done else None,
         "s_per_frame": float(np.mean([r["s_per_frame"] for r in per_session])),
-        "evals_per_frame": 0 if name in BASELINES else int(args.particles * args.layers),
+        "evals_per_frame": 0 if (base or name) in BASELINES else int(args.particles * args.layers),
         "sessions": [r["path"] for r in per_session],
         "per_session": per_session,
         "frames": args.frames,
-        "resolution": None if name in BASELINES else args.resolution,
-        "start": "none (no body model)" if name in BASELINES else start,
+        "resolution": None if (base or name) in BASELINES else args.resolution,
+        "start": "none (no body model)" if (base or name) in BASELINES else start,
     }
 
 
@@ -240,11 +249,14 @@ def run(args: argparse.Namespace) -> dict:
     frames = f"0:{args.frames}"
     records = []
     print(f"{'config':<27} {'session':<30} {'MPJPE mm':>16} {'max':>7} {'s/frame':>8} {'evals':>6}")
-    for name in args.configs:
+    # every configuration from each body (the baselines have none)
+    runs = [(n, b) for n in args.configs for b in (["pca"] if n in BASELINES else args.bodies)]
+    for base, body in runs:
+        name = base if body == "pca" else f"{base}+{body}"
         per_session = []
         for session in sessions:
             out = work / "out" / name / session.name
-            if name in BASELINES:
+            if base in BASELINES:
                 t0 = time.perf_counter()
                 rep = run_baseline(session, out, TriangulationConfig(**BASELINES[name]), frames=frames)
                 seconds = (time.perf_counter() - t0) / args.frames
@@ -253,7 +265,7 @@ def run(args: argparse.Namespace) -> dict:
                        "missing_per_joint": missing["per_joint_frames"],
                        "never_triangulated": missing["never_triangulated"], "evals_per_frame": 0}  # fmt: skip
             else:
-                kw = dict(CONFIGS[name])
+                kw = dict(CONFIGS[base])
                 if args.silhouettes:
                     kw["silhouettes"] = args.silhouettes
                 cfg = TrackConfig(particles=args.particles, layers=args.layers, long_side=args.resolution,
@@ -261,22 +273,22 @@ def run(args: argparse.Namespace) -> dict:
                 if args.from_truth:
                     subject = session / "gt" / "subject"
                 else:
-                    subject = _initialise(session, work, cfg.silhouettes, uses_landmarks(name))
+                    subject = _initialise(session, work, cfg.silhouettes, uses_landmarks(base), body)
                 rep = track_session(session, subject, out, cfg, frames=frames)
                 ev, tot = rep.get("evaluation") or {}, rep["totals"]
                 seconds = tot["seconds_per_frame"]
                 ev["per_frame_mm"] = _per_frame_mm(out / "joints.csv", session) if ev else None
-                row = {"silhouettes": _sources(rep), "landmarks": "keypoints" in rep and uses_landmarks(name),
+                row = {"silhouettes": _sources(rep), "landmarks": "keypoints" in rep and uses_landmarks(base),
                        "reinitialised_frames": rep.get("keypoints", {}).get("reinitialised_frames", []),
                        "evals_per_frame": tot["evaluations"] // max(tot["frames"], 1),
-                       "subject": str(subject)}  # fmt: skip
+                       "subject": str(subject), "body": "truth" if args.from_truth else body}  # fmt: skip
             row = {"session": session.name, "path": str(session), "s_per_frame": seconds,
                    **{k: ev.get(k) for k in ("mpjpe_mean_mm", "mpjpe_std_mm", "mpjpe_max_mm")},
                    "per_joint_mean_mm": ev.get("per_joint_mean_mm"), "per_frame_mm": ev.get("per_frame_mm"),
                    **row}  # fmt: skip
             per_session.append(row)
             print(_row(name, row))
-        records.append(_summary(name, per_session, args))
+        records.append(_summary(name, per_session, args, base))
     if tmp is not None:
         tmp.cleanup()
     return {"configs": records}
