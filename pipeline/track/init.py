@@ -122,6 +122,8 @@ class InitConfig:
         shape step (0: none).
     shape_probe : metres; the shape rounds also try bodies this much shorter and taller, the poses
         refitted (0: no probes; :func:`pipeline.track.shape_fit.fit_shape`).
+    needle_rounds : ``--body needle``: rounds of needle fit + pose refit on the needle body
+        (:func:`fit_needle_body`).
     seed : random seed.
     silhouettes : where the observed silhouettes come from (:data:`SILHOUETTE_SOURCES`).
     landmarks : use ``SESSION/keypoints/`` where the session has them (the seed, the keypoint term,
@@ -142,6 +144,7 @@ class InitConfig:
     shape_pose_evals: int = 10_000
     shape_probe: float = 0.04
     fit_energy: str = "xor"
+    needle_rounds: int = 2
     seed: int = 0
     silhouettes: str = "auto"
     landmarks: bool = True
@@ -175,6 +178,8 @@ class InitConfig:
             )
         if self.shape_pose_evals < 0:
             raise InputError(f"must be >= 0, got {self.shape_pose_evals}", field="shape_pose_evals")
+        if self.needle_rounds < 0:
+            raise InputError(f"must be >= 0, got {self.needle_rounds}", field="needle_rounds")
         if not 0.0 <= self.shape_probe <= MAX_PROBE:
             raise InputError(f"must be in [0, {MAX_PROBE}] m, got {self.shape_probe}", field="shape_probe")
 
@@ -707,9 +712,6 @@ def initialise(
     return InitResult(body, features, pose, stages, offsets, shape_record)
 
 
-NEEDLE_ROUNDS = 2  # rounds of needle fit + pose refit on the needle body (then a last needle fit)
-
-
 @dataclass
 class NeedleInit:
     """Outcome of :func:`fit_needle_body`: the needle ``layout`` and ``lengths``, the ``body``, the
@@ -731,7 +733,6 @@ def fit_needle_body(
     config: InitConfig,
     *,
     keypoints: SessionKeypoints | None = None,
-    rounds: int = NEEDLE_ROUNDS,
     progress: Progress | None = None,
     snapshots: Path | None = None,
 ) -> NeedleInit:
@@ -753,6 +754,7 @@ def fit_needle_body(
     known (4.4.1); with the pose estimated, one frame's errors go into the needles and back.
     ``frame``: the fitted frame (the only one when ``config.fit_shape`` is off).
     """
+    rounds = config.needle_rounds
     sk = result.body.skeleton
     cams = observer.cameras
     shape_fit = result.shape_fit or {}
