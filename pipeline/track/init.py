@@ -24,6 +24,10 @@ CMA-Annealing (Alg. 9) in the hierarchy of fig. 4.18:
    (fig. 4.19, columns 5-6) with the pose in small ranges: there a bent knee reads as a short leg,
    and a budget of 144 bodies moved the height 2 mm.
 
+The needle body (``--body needle``, thesis 4.3.1) runs stages 1-6 on the capsule body, then
+:func:`fit_needle_body`: the needles fitted over the shape frames and the poses refitted on the
+needle body, in rounds (the capsule's arms can settle inside its torso).
+
 The relaxed energy guides the pose stages but is not used for the shape: its coverage term rewards
 bodies larger than the outline (a 72 kg demo performer fitted 150 kg), while the XOR is unbiased
 once the pose fits. The shape frames' silhouettes are subtracted at the frames' resolution and
@@ -923,7 +927,8 @@ def run_init(
     if body == "pca":
         shape: ShapeModel = MakeHumanShape(shape_space)
     elif body in ("capsule", "needle"):
-        # the needle body (4.3.1) takes its pose from the capsule hierarchy, then fits its needles
+        # the needle body (4.3.1): the capsule's stages, then its needles and the poses on it
+        # (fit_needle_body)
         shape = CapsuleShape()
     else:
         raise InputError(f"body must be pca, capsule or needle, not {body!r}", field="--body")

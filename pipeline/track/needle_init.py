@@ -1,6 +1,8 @@
-"""``mocap init --body needle``: a needle body fitted to one observed frame with the pose known.
+"""A needle body fitted to one observed frame with the pose known (thesis 4.3.1 / 4.4.1).
 
-Thesis 4.3.1 / 4.4.1. The pose comes from the capsule hierarchy of :mod:`pipeline.track.init`; the
+``mocap init --body needle`` no longer stops here: :func:`pipeline.track.init.fit_needle_body` fits
+the needles over the shape frames and refits the poses on the needle body (issue 16). This is the
+one-frame fit as the thesis runs it, with the pose given (``mocap bench needle``, the tests). The
 frame is observed at tracking resolution by background subtraction
 (:class:`pipeline.observe.observations.Observer`) and the needle lengths are fitted to its silhouettes
 by :func:`pipeline.body.needle_fit.fit_needles` (discrete energy eq. 4.3.1 and / or continuous energy
