@@ -179,9 +179,6 @@ def _check(args: argparse.Namespace, sessions: list[Path]) -> None:
 
     if args.frames < 1:
         raise InputError(f"must be at least 1, got {args.frames}", field="--frames")
-    from pipeline.track.anchor import parse_anchor
-
-    parse_anchor(args.anchor)  # refused before any work
     needing = [n for n in args.configs if needs_landmarks(n)]
     for path in sessions:
         session = open_session(path)
@@ -246,9 +243,11 @@ def _row(name: str, r: dict) -> str:
 
 def run(args: argparse.Namespace) -> dict:
     from pipeline.bench.triangulation import TriangulationConfig, run_baseline
+    from pipeline.track.anchor import parse_anchor
     from pipeline.track.run import track_session
     from pipeline.track.tracker import TrackConfig
 
+    parse_anchor(args.anchor)  # refused before any work, with or without --sessions
     w, h = (int(v) for v in args.size.lower().split("x"))
     if args.sessions:
         _check(args, args.sessions)
@@ -257,10 +256,6 @@ def run(args: argparse.Namespace) -> dict:
 
         raise InputError("needs --sessions with SESSION/keypoints/ (mocap segment): the sessions made here "
                          "have no landmarks", field="--configs")  # fmt: skip
-    else:
-        from pipeline.track.anchor import parse_anchor
-
-        parse_anchor(args.anchor)  # refused before any work
     tmp = None
     if args.work is None:
         tmp = tempfile.TemporaryDirectory()
