@@ -23,7 +23,7 @@ from shared_folder import SHARED_DATA, needs_shared
 from pipeline.bench.sessions import ALL_SESSIONS, SUBJECTS, WIDENED_SESSIONS
 from pipeline.body.loader import load_body
 from pipeline.cli import main
-from pipeline.commands.synth import load_motion
+from pipeline.commands.convert import load_motion
 from pipeline.core.errors import InputError
 from pipeline.io.joints_csv import read_joints_csv
 from pipeline.synth.appearance import FLOORS, GARMENT_SETS, make_appearance

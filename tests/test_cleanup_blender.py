@@ -60,3 +60,19 @@ def test_clean_clip_operator_pins_the_feet(tmp_path):
 def test_clean_clip_poll_says_why():
     bpy.ops.wm.read_factory_settings(use_empty=True)
     assert not bpy.ops.mocap.clean_motion.poll()
+
+
+def test_clean_clip_defaults_are_the_pipelines():
+    """The operator's and its work function's defaults are `mocap clean`'s (ContactConfig): the
+    add-on repeats them (it must run where the pipeline is not importable), so they must not drift."""
+    import inspect
+
+    from blender_addon.cleanup import work
+    from pipeline.track.contacts import ContactConfig
+
+    d = ContactConfig()
+    props = bpy.ops.mocap.clean_motion.get_rna_type().properties
+    pairs = {"contact_height": d.height, "contact_speed": d.speed, "blend": d.blend}
+    for name, want in pairs.items():
+        assert props[name].default == pytest.approx(want), name
+        assert inspect.signature(work.clean_armature).parameters[name].default == pytest.approx(want), name

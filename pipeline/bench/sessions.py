@@ -197,7 +197,7 @@ def session_tag(spec: BenchSession, args: argparse.Namespace) -> str:
 
 
 def run(args: argparse.Namespace) -> dict:
-    from pipeline.commands.synth import load_motion
+    from pipeline.commands.convert import load_motion
     from pipeline.core.progress import ProgressBar
     from pipeline.synth.cameras import RingRig
     from pipeline.synth.contact import write_contact_sheet

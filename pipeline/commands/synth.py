@@ -54,20 +54,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--overwrite", action="store_true", help="replace an existing SESSION folder")
 
 
-def load_motion(path: Path, asf: Path | None = None):
-    """Read a BVH or ASF/AMC clip by extension."""
-    suffix = path.suffix.lower()
-    if suffix == ".bvh":
-        from pipeline.io.bvh import read_bvh
-
-        return read_bvh(path)
-    if suffix == ".amc":
-        from pipeline.io.asf_amc import read_amc
-
-        return read_amc(path, asf) if asf is not None else read_amc(path)
-    raise InputError("motion must be a .bvh or .amc file", path=path)
-
-
 def resolve_body(spec: str | None, kind: str | None, work: Path):
     """(tracking body, body to render) for a --subject argument."""
     from pipeline.body.loader import capsule_subject, load_body
@@ -104,7 +90,9 @@ def run(args: argparse.Namespace) -> int:
     check_output_path(args.out, "--out")
     if args.out.exists() and not args.overwrite:
         raise InputError("already exists; choose another --out or remove it", path=args.out)
-    motion = load_motion(args.motion, args.asf)
+    from pipeline.commands.convert import load_motion
+
+    motion = load_motion(args.motion, asf=args.asf)
     if motion.num_frames == 0:
         raise InputError("the clip has no frames", path=args.motion)
     rig = RingRig(count=args.cameras, radius=args.radius, fov=args.fov, size=args.size)

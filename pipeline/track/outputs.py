@@ -24,6 +24,7 @@ from pipeline.core.atomic import atomic_write, replace_all, save_npz
 from pipeline.io.asf_amc import write_asf_amc
 from pipeline.io.bvh import write_bvh
 from pipeline.io.joints_csv import JointPositions, write_joints_csv
+from pipeline.optimise import METHODS
 from pipeline.track.export import poses_to_motion
 from pipeline.track.tracker import TrackConfig, TrackRecord
 
@@ -78,7 +79,8 @@ def _write_set(
             "layers": config.layers,
             "likelihoods": list(config.likelihoods),
             "optimiser": config.optimiser,
-            "popsize": config.cmaes_popsize if config.optimiser == "cmaes" else None,
+            # a generation's size where the method draws one (CMA-ES), else none
+            "popsize": config.cmaes_popsize if METHODS[config.optimiser].population == "popsize" else None,
             "temporal": config.temporal,
             "noise_scale": config.noise_scale,
             "beta": config.beta,
