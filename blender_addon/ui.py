@@ -7,12 +7,23 @@ import bpy
 from . import backend, preferences
 
 
-class MOCAP_PT_main(bpy.types.Panel):
-    bl_label = "Mocap"
-    bl_idname = "MOCAP_PT_main"
+class MocapTab:
+    """Where the Mocap panels live: the 3D view's side bar, tab "Mocap"."""
+
     bl_space_type = "VIEW_3D"
     bl_region_type = "UI"
     bl_category = "Mocap"
+
+
+class MocapSubPanel(MocapTab):
+    """A sub-panel of the Mocap tab's main panel (mix in before ``bpy.types.Panel``)."""
+
+    bl_parent_id = "MOCAP_PT_main"
+
+
+class MOCAP_PT_main(MocapTab, bpy.types.Panel):
+    bl_label = "Mocap"
+    bl_idname = "MOCAP_PT_main"
 
     def draw(self, context: bpy.types.Context) -> None:
         layout = self.layout

@@ -125,6 +125,18 @@ def test_register_unregister_twice():
         blender_addon.register()
 
 
+def test_every_panel_sits_in_the_mocap_tab(addon):
+    """The sub-panels take their place from one mixin (ui.MocapSubPanel): each registered panel is in
+    the 3D view's side bar, tab Mocap, and each but the main one is a child of the main panel."""
+    panels = [getattr(bpy.types, n) for n in dir(bpy.types) if n.startswith("MOCAP_PT_")]
+    names = {p.bl_idname for p in panels}
+    assert {"MOCAP_PT_main", "MOCAP_PT_session", "MOCAP_PT_subject", "MOCAP_PT_track", "MOCAP_PT_io",
+            "MOCAP_PT_retarget", "MOCAP_PT_clean"} <= names  # fmt: skip
+    for p in panels:
+        assert (p.bl_space_type, p.bl_region_type, p.bl_category) == ("VIEW_3D", "UI", "Mocap"), p.bl_idname
+        assert getattr(p, "bl_parent_id", "") == ("" if p.bl_idname == "MOCAP_PT_main" else "MOCAP_PT_main")
+
+
 def test_manifest_follows_extension_rules():
     import tomllib
 

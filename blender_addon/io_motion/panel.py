@@ -4,14 +4,12 @@ from __future__ import annotations
 
 import bpy
 
+from .. import ui
 
-class MOCAP_PT_io(bpy.types.Panel):
+
+class MOCAP_PT_io(ui.MocapSubPanel, bpy.types.Panel):
     bl_label = "Import / Export"
     bl_idname = "MOCAP_PT_io"
-    bl_space_type = "VIEW_3D"
-    bl_region_type = "UI"
-    bl_category = "Mocap"
-    bl_parent_id = "MOCAP_PT_main"
     bl_options = {"DEFAULT_CLOSED"}
 
     def draw(self, context: bpy.types.Context) -> None:

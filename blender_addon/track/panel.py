@@ -4,16 +4,13 @@ from __future__ import annotations
 
 import bpy
 
+from .. import ui
 from ..ui import draw_job
 
 
-class MOCAP_PT_track(bpy.types.Panel):
+class MOCAP_PT_track(ui.MocapSubPanel, bpy.types.Panel):
     bl_label = "Track"
     bl_idname = "MOCAP_PT_track"
-    bl_space_type = "VIEW_3D"
-    bl_region_type = "UI"
-    bl_category = "Mocap"
-    bl_parent_id = "MOCAP_PT_main"
 
     def draw(self, context: bpy.types.Context) -> None:
         t = context.scene.mocap.track
