@@ -4,7 +4,9 @@ For every benchmark session (:mod:`pipeline.bench.sessions`, made or reused from
 low-contrast garment sets included by default here) the silhouettes the tracker observes
 (:class:`pipeline.observe.observations.Observer` at ``--resolution``, clean plates, no neural model)
 are compared with the renderer's true masks ``gt/masks/<cam>/<frame>.png`` (area-resized to the same
-resolution, > 1/2 = person) by intersection over union, per camera (mean and worst frame), under
+resolution, > 1/2 = person; exactly half covered = undecided, left out of the IoU, :func:`iou`; the
+strict IoU, those pixels counted as background, beside it) by intersection over union, per camera
+(mean and worst frame), under
 three shadow rules side by side:
 
 - ``texture+floor`` (the default): lightness ratio, predicted chroma, kept texture, and the
@@ -65,7 +67,8 @@ def _config(rule: str, resolution: int):
     )
 
 
-def _truth(session, cam: int, frame: int, size: tuple[int, int]) -> np.ndarray:
+def _coverage(session, cam: int, frame: int, size: tuple[int, int]) -> np.ndarray:
+    """(h, w) float32: the share of the true mask's pixels (full resolution) in each pixel at ``size``."""
     import cv2
 
     path = session.root / "gt" / "masks" / session.cameras[cam].name / f"{frame:06d}.png"
@@ -74,7 +77,29 @@ def _truth(session, cam: int, frame: int, size: tuple[int, int]) -> np.ndarray:
         from pipeline.core.errors import InputError
 
         raise InputError("cannot read the true mask", path=path)
-    return cv2.resize((grey > 127).astype(np.float32), size, interpolation=cv2.INTER_AREA) > 0.5
+    return cv2.resize((grey > 127).astype(np.float32), size, interpolation=cv2.INTER_AREA)
+
+
+def _truth(session, cam: int, frame: int, size: tuple[int, int]) -> np.ndarray:
+    """The true mask at ``size``: area-averaged, more than half covered."""
+    return _coverage(session, cam, frame, size) > 0.5
+
+
+def iou(mask: np.ndarray, coverage: np.ndarray) -> tuple[float, float]:
+    """IoU of ``mask`` with the true mask of ``coverage`` (> 1/2 covered), strict and fair.
+
+    The true mask is one sample per pixel centre at full resolution; area-averaged to the tracking
+    resolution, a pixel with exactly half its samples covered is undecided (its true coverage is as
+    likely above a half as below), yet ``> 1/2`` calls it background. The fair IoU leaves such pixels
+    out of both the intersection and the union (whatever the mask says there is right); the strict
+    one counts them as background. Where the two resolutions are equal, they agree.
+    """
+    truth = coverage > 0.5
+    decided = coverage != 0.5
+    inter = (mask & truth).sum()
+    strict = inter / max(1, (mask | truth).sum())
+    fair = inter / max(1, ((mask | truth) & decided).sum())
+    return float(strict), float(fair)
 
 
 def measure(path: Path, rules: list[str], resolution: int, step: int) -> dict:
@@ -88,16 +113,18 @@ def measure(path: Path, rules: list[str], resolution: int, step: int) -> dict:
     for rule in rules:
         observer = Observer(session, _config(rule, resolution))
         ious = np.zeros((len(frames), session.n_cameras))
+        strict = np.zeros_like(ious)
         for k, f in enumerate(frames):
             masks = observer.observe(f, colour=False).masks
             for c in range(session.n_cameras):
-                t = _truth(session, c, f, observer.size)
-                ious[k, c] = (masks[c] & t).sum() / max(1, (masks[c] | t).sum())
+                strict[k, c], ious[k, c] = iou(masks[c], _coverage(session, c, f, observer.size))
         rep = observer.silhouette_report()["cameras"]
         out["rules"][rule] = {
             name: {
                 "iou_mean": float(ious[:, c].mean()),
                 "iou_min": float(ious[:, c].min()),
+                "iou_strict_mean": float(strict[:, c].mean()),
+                "iou_strict_min": float(strict[:, c].min()),
                 "shadow_removed": rep[name].get("shadow_removed", 0.0),
                 "threshold_lab": rep[name].get("threshold_lab"),
             }
@@ -137,11 +164,18 @@ def run(args: argparse.Namespace) -> dict:
         rule: float(min(v["iou_mean"] for r in rows.values() for v in r["rules"][rule].values()))
         for rule in rules
     }
+    summary_strict = {
+        rule: float(min(v["iou_strict_mean"] for r in rows.values() for v in r["rules"][rule].values()))
+        for rule in rules
+    }
     for rule in rules:
-        print(f"  worst camera mean IoU, {rule}: {summary[rule]:.3f} (target >= 0.90)")
+        print(f"  worst camera mean IoU, {rule}: {summary[rule]:.3f} (target >= 0.90); "
+              f"half-covered pixels counted as background: {summary_strict[rule]:.3f}")
     return {
         "bench": "silhouettes",
         "resolution": args.resolution,
+        "iou": "half-covered pixels of the area-averaged true mask undecided (iou_strict: background)",
         "sessions": rows,
         "worst_camera_mean_iou": summary,
+        "worst_camera_mean_iou_strict": summary_strict,
     }

@@ -33,8 +33,15 @@ from pipeline.io.session import Session, estimate_background
 from pipeline.observe import SILHOUETTE_SOURCES
 from pipeline.observe.colour import rgb_to_lab_fast
 from pipeline.observe.distance import outside_distance
-from pipeline.observe.shadows import FloorMaps, confirm_shadows
-from pipeline.observe.silhouette import BackgroundConfig, Classified, classify, clean_mask, smooth_silhouette
+from pipeline.observe.shadows import FloorMaps, confirm_shadows, hull_checked_fill
+from pipeline.observe.silhouette import (
+    BackgroundConfig,
+    Classified,
+    classify,
+    clean_mask,
+    smooth_silhouette,
+    soft_outline,
+)
 
 log = logging.getLogger(__name__)
 
@@ -46,7 +53,10 @@ def silhouettes(images_lab: Sequence[np.ndarray], backgrounds_lab: Sequence[np.n
     """Per view: foreground against the background in CIELab, cleaned up, then smoothed (6.1).
 
     Clean-up and smoothing fill gaps and dents but never paint over pixels the classification
-    found clearly the plate (:attr:`Classified.unchanged`).
+    found clearly the plate (:attr:`Classified.unchanged`); the outline then loses the pixels the
+    performer covers less than half of (:func:`soft_outline`), and, with ``floor``, what the
+    clean-up added on the floor stays only where the other views leave room for a body
+    (:func:`hull_checked_fill`).
 
     Parameters
     ----------
@@ -66,11 +76,15 @@ def silhouettes(images_lab: Sequence[np.ndarray], backgrounds_lab: Sequence[np.n
     if classified is not None:
         classified.extend(views)
     out = []
-    for c in views:
+    for c, il, bl in zip(views, images_lab, backgrounds_lab, strict=True):
         m = clean_mask(c.foreground, config, plate=c.unchanged)
         if smooth_radius > 0:  # the smoothing fills the gaps noise left, not the plate it clearly shows
             m |= smooth_silhouette(m, smooth_radius) & ~c.unchanged
+        if config.outline_alpha > 0:
+            m = soft_outline(m, il, bl, 2.0 * c.threshold, config.outline_alpha, noise=c.noise)
         out.append(m)
+    if floor is not None and floor.cameras and floor.directions is not None:
+        out = hull_checked_fill(out, views, floor)
     return np.stack(out)
 
 

@@ -277,3 +277,37 @@ def confirm_shadows(
         fg[r] = True
         out.append(replace(c, foreground=fg.reshape(c.shadow.shape), shadow=shadow.reshape(c.shadow.shape)))
     return out
+
+
+def hull_checked_fill(masks: Sequence[np.ndarray], views: Sequence[Classified], floor: FloorMaps,
+                      slack: int = 2) -> list[np.ndarray]:
+    """The views' cleaned silhouettes without the pixels the clean-up added on the floor where the
+    other views leave no room for a body.
+
+    The closing, hole filling and smoothing add pixels that the classification did not find
+    performer (:attr:`Classified.foreground`); on the floor such a pixel is the floor seen
+    between two legs as often as a gap in a garment. It stays only where the ray is occupied in the
+    other views' *cleaned* silhouettes, grown by ``slack`` pixels (:func:`occupied_rays`): a gap
+    filled in every view is kept; floor that another view sees clear of the body goes.
+
+    Parameters
+    ----------
+    masks : per view (H, W) bool cleaned silhouettes.
+    views : per view the :class:`Classified` they were cleaned from (after :func:`confirm_shadows`).
+    floor : the rig's :class:`FloorMaps` (with cameras and ray directions).
+
+    Returns
+    -------
+    Per view (H, W) bool, subsets of ``masks``.
+    """
+    grow = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * slack + 1, 2 * slack + 1))
+    solid = [cv2.dilate(np.asarray(m, np.uint8), grow) > 0 for m in masks]
+    added = [np.flatnonzero(m & ~c.foreground & floor.on_floor[v])
+             for v, (m, c) in enumerate(zip(masks, views, strict=True))]
+    occupied = occupied_rays(added, solid, floor)
+    out = []
+    for m, a, o in zip(masks, added, occupied, strict=True):
+        flat = np.array(m, bool).ravel()
+        flat[a[~o]] = False
+        out.append(flat.reshape(np.shape(m)))
+    return out

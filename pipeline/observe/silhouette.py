@@ -85,6 +85,9 @@ class BackgroundConfig:
         zero; this finds garments whose colour is within the per-pixel noise of the plate's (0 = off).
     region_threshold : smallest mean Lab difference the region test calls changed (default 2.3, the
         just noticeable difference of CIELab).
+    outline_alpha : a pixel of the silhouette's outline stays only if its estimated coverage
+        (:func:`soft_outline`: the alpha of a two-colour mix of the plate and the performer's
+        colour just inside) exceeds this (0 = keep the outline as the subtraction found it).
     open_radius, close_radius : radii (pixels) of the clean-up discs (0 = skip).
     min_area : components smaller than this many pixels are removed (0 = keep all).
     fill_holes : fill enclosed holes of the mask.
@@ -103,6 +106,7 @@ class BackgroundConfig:
     texture_snr: float = 8.0
     region_window: int = 5
     region_threshold: float = 2.3
+    outline_alpha: float = 0.5
     open_radius: int = 1
     close_radius: int = 2
     min_area: int = 50
@@ -120,6 +124,8 @@ class BackgroundConfig:
         if not (np.isfinite(self.highlight_ratio) and self.highlight_ratio >= 1.0 > self.shadow_ratio):
             raise InputError(f"need shadow_ratio < 1 <= highlight_ratio, got {self.shadow_ratio}, "
                              f"{self.highlight_ratio}", field="highlight_ratio")
+        if not 0.0 <= self.outline_alpha < 1.0:
+            raise InputError(f"must be in [0, 1), got {self.outline_alpha!r}", field="outline_alpha")
         if not 0.0 < self.texture_kept <= 1.0:
             raise InputError(f"must be in (0, 1], got {self.texture_kept}", field="texture_kept")
         if not (isinstance(self.texture_window, int | np.integer) and self.texture_window >= 3
@@ -361,6 +367,59 @@ def clean_mask(mask: np.ndarray, config: BackgroundConfig | None = None,
             filled = m.astype(bool) | (filled & (allowed | small[labels]))
         m = filled
     return m.astype(bool)
+
+
+def soft_outline(mask: np.ndarray, image_lab: np.ndarray, background_lab: np.ndarray,
+                 min_contrast: float, alpha: float = 0.5, window: int = 5, noise: float = 0.0,
+                 confidence: float = 2.0) -> np.ndarray:
+    """The silhouette without the outline pixels the performer covers less than ``alpha`` of.
+
+    A pixel on the outline of a camera image (anti-aliased, or area-averaged to the tracking
+    resolution) mixes the performer's colour ``F`` and the plate's ``B``: ``I = a F + (1 - a) B``
+    (the compositing equation, read in CIELab: locally linear enough for the decision). ``B`` is the
+    plate at the pixel; ``F`` the mean colour of the silhouette's interior (pixels of ``mask`` whose
+    3 x 3 neighbourhood is all in it) over a ``window`` x ``window`` box. The least-squares
+    coverage is ``a = (I - B) . (F - B) / |F - B|^2``; an outline pixel (of ``mask``, with a
+    4-neighbour outside it) with ``a <= alpha`` leaves the silhouette: the subtraction calls a
+    pixel changed when the performer adds as little as ``threshold / |F - B|`` of a high-contrast
+    colour to it, so without this the silhouette is grown by the part-covered rim. Pixels where
+    ``|F - B| < min_contrast`` (the estimate would be noise) or with no interior pixel in the window
+    (a limb one or two pixels wide) keep their place. One pixel deep; nothing is added.
+
+    Parameters
+    ----------
+    mask : (H, W) bool silhouette.
+    image_lab, background_lab : (H, W, 3) float32 CIELab frame and plate.
+    min_contrast : smallest ``|F - B|`` (Lab units) at which the coverage is estimated.
+
+    Returns
+    -------
+    (H, W) bool, a subset of ``mask``.
+    """
+    mask = np.asarray(mask, dtype=bool)
+    m8 = mask.astype(np.uint8)
+    cross = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
+    outline = mask & (cv2.erode(m8, cross, borderType=cv2.BORDER_REPLICATE) == 0)
+    if not outline.any():
+        return mask.copy()
+    inner = cv2.erode(m8, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_REPLICATE).astype(np.float32)
+    count = _window_sum(inner, window)
+    ys, xs = np.nonzero(outline & (count > 0))
+    fsum = _window_sum(image_lab.astype(np.float32) * inner[..., None], window)
+    f = fsum[ys, xs] / count[ys, xs, None]
+    b = background_lab[ys, xs].astype(np.float32)
+    fb = f - b
+    norm2 = np.sum(fb * fb, axis=1)
+    a = np.sum((image_lab[ys, xs] - b) * fb, axis=1) / np.maximum(norm2, 1e-6)
+    # the estimate's noise along F - B is noise / |F - B|: only pixels clearly under alpha leave
+    drop = (norm2 >= min_contrast**2) & (a <= alpha - confidence * noise / np.sqrt(np.maximum(norm2, 1e-6)))
+    # and only pixels the two-colour mix explains (the residual under the change test's threshold,
+    # min_contrast / 2): a garment pixel of another shade than its neighbours' mean is not a mix
+    r = (image_lab[ys, xs] - b) - np.clip(a, 0.0, 1.0)[:, None] * fb
+    drop &= np.sum(r * r, axis=1) <= (0.5 * min_contrast) ** 2
+    out = mask.copy()
+    out[ys[drop], xs[drop]] = False
+    return out
 
 
 def fill_holes(mask: np.ndarray) -> np.ndarray:
