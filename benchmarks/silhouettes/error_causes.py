@@ -15,7 +15,9 @@ Each error pixel of the observed silhouette (``Observer``, 320 px, clean plates)
 Also per camera the IoU, strict and with half-covered pixels undecided (``pipeline.bench.silhouettes.iou``).
 Run (SESSION:FRAMES, frames comma-separated; one line per camera and class, summed over the frames)::
 
-    PYTHONPATH=$PWD python benchmarks/silhouettes/error_causes.py SESSION:0,20,40 [...]
+    PYTHONPATH=$PWD python benchmarks/silhouettes/error_causes.py SESSION:0,20,40 [...] [outline_alpha=0 ...]
+
+(``NAME=VALUE`` arguments override fields of ``BackgroundConfig``.)
 """
 
 import sys
@@ -28,7 +30,7 @@ from pipeline.bench.silhouettes import _coverage
 from pipeline.io.session import Session
 from pipeline.observe.colour import rgb_to_lab_fast
 from pipeline.observe.observations import ObservationConfig, Observer, silhouettes
-from pipeline.observe.silhouette import classify
+from pipeline.observe.silhouette import BackgroundConfig, classify
 
 CLASSES = ("rim", "tie", "floor/fg", "floor/hull", "floor/clean", "other", "miss/shadow", "miss/other")
 
@@ -80,10 +82,18 @@ def causes(session: Session, observer: Observer, frame: int) -> np.ndarray:
 
 
 def main() -> None:
-    for spec in sys.argv[1:]:
+    args = [a for a in sys.argv[1:] if "=" not in a]
+    overrides = {
+        k: type(getattr(BackgroundConfig(), k))(v)
+        for k, v in (a.split("=") for a in sys.argv[1:] if "=" in a)
+    }
+    for spec in args:
         path, frames = spec.rsplit(":", 1)
         session = Session.open(Path(path))
-        observer = Observer(session, ObservationConfig(long_side=320, silhouettes="background"))
+        config = ObservationConfig(
+            long_side=320, silhouettes="background", background=BackgroundConfig(**overrides)
+        )
+        observer = Observer(session, config)
         fr = [int(f) for f in frames.split(",")]
         total = sum(causes(session, observer, f) for f in fr)
         print(f"{Path(path).name} frames {fr}")

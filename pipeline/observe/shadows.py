@@ -226,6 +226,7 @@ def confirm_shadows(
     darkened = [cv2.dilate(c.shadow.astype(np.uint8), disc).ravel() > 0 for c in views]
     ratios = [c.ratio.ravel() for c in views]
     plain = [cv2.erode(c.unchanged.astype(np.uint8), disc).ravel() > 0 for c in views]
+    hidden = [c.foreground.ravel() for c in views]
     rejected = []
     for v, c in enumerate(views):
         idx = np.flatnonzero(c.shadow)
@@ -239,6 +240,7 @@ def confirm_shadows(
                 continue
             q = floor.links[v, u, idx]
             ok = q >= 0
+            ok[ok] = ~hidden[u][q[ok]]  # the performer hides the floor point there: no vote
             alike = np.abs(ratios[u][q[ok]] - ratios[v].ravel()[idx[ok]]) <= ratio_tolerance
             votes_shadow[ok] += darkened[u][q[ok]] & alike
             votes_plain[ok] += darkened[u][q[ok]] & ~alike  # darkened, but not as this pixel is

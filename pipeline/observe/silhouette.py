@@ -21,14 +21,20 @@ A changed pixel is a *shadow* (or an illumination change), not the performer, by
   predicts from the plate's, or the plate's own
   (``min(|ab - r ab_bg|, |ab - ab_bg|) <= chroma_tolerance``), and, where the plate has
   texture (gradient energy over ``texture_snr`` times noise in a ``texture_window`` window), that
-  texture kept: the frame's lightness gradients, regressed on the plate's over the window, keep
-  at least ``texture_kept`` of the ratio's share of them. A shadow keeps the floor's texture; a
-  garment replaces it. Grey-on-grey legs fail one of these tests and stay. On a flat plate nothing
+  texture kept: over the window the frame is the plate times a ratio that varies smoothly (a
+  plane: the penumbra of an area light, several lights' shadows multiplied) at least as well as it
+  is a plane of its own (``texture_model="penumbra"``, :func:`penumbra_explains`), or, the earlier
+  test, the frame's lightness gradients regressed on the plate's keep at least ``texture_kept`` of
+  the ratio's share of them (``"gradient"``). A shadow keeps the floor's texture; a garment
+  replaces it. Grey-on-grey legs fail one of these tests and stay. On a flat plate nothing
   in one view tells a shadow from a flat garment of the same colour; :mod:`pipeline.observe.shadows`
   then asks the other views whether the floor point behind the pixel is darkened there too (a
   shadow lies on the floor; a leg does not).
 - ``"lightness"``: the earlier rule, chroma within ``chroma_tolerance`` and ``L`` at most
   ``shadow_lightness`` darker or ``highlight_lightness`` brighter (removes grey-on-grey garments).
+
+The outline of the cleaned silhouette keeps only the pixels the performer covers more than half
+of (:func:`soft_outline`: the coverage of a two-colour mix of the plate and the colour just inside).
 
 Morphological clean-up
 (:func:`clean_mask`) opens (then restores the outline the opening took off the kept body), closes
@@ -56,6 +62,7 @@ log = logging.getLogger(__name__)
 
 
 SHADOW_RULES = ("texture", "lightness")
+TEXTURE_MODELS = ("penumbra", "gradient")
 
 
 @dataclass(frozen=True)
@@ -74,9 +81,15 @@ class BackgroundConfig:
     highlight_lightness : largest rise of ``L`` explained as an illumination change.
     shadow_ratio, highlight_ratio : range of ``(L + 16) / (L_bg + 16)`` a lighting change may cause
         (``"texture"`` rule).
-    texture_window : side of the window (pixels, odd) of the gradient correlation.
-    texture_kept : on a textured plate a shadow keeps at least this share of the plate's gradients
-        (scaled by the lightness ratio; :func:`texture_kept`).
+    texture_window : side of the window (pixels, odd) of the texture test.
+    texture_model : how the texture test tells a shadow on a textured plate from a garment:
+        ``"penumbra"`` (default: the plate times a ratio that varies as a plane over the window
+        explains the frame at least as well as a plane of its own, :func:`penumbra_explains`; a
+        soft shadow's edge and overlapping shadows of several lights pass) or ``"gradient"`` (the
+        frame's gradients keep ``texture_kept`` of the plate's, scaled by the ratio, which one
+        constant ratio per window assumes).
+    texture_kept : ``"gradient"`` model: on a textured plate a shadow keeps at least this share of
+        the plate's gradients (scaled by the lightness ratio; :func:`texture_kept`).
     texture_snr : the plate counts as textured where its gradient energy exceeds this many times
         (squared) that of the noise.
     region_window : side (pixels, odd) of the window of the region test: a pixel is also changed
@@ -102,6 +115,7 @@ class BackgroundConfig:
     shadow_ratio: float = 0.45
     highlight_ratio: float = 1.2
     texture_window: int = 7
+    texture_model: str = "penumbra"
     texture_kept: float = 0.5
     texture_snr: float = 8.0
     region_window: int = 5
@@ -126,6 +140,9 @@ class BackgroundConfig:
                              f"{self.highlight_ratio}", field="highlight_ratio")
         if not 0.0 <= self.outline_alpha < 1.0:
             raise InputError(f"must be in [0, 1), got {self.outline_alpha!r}", field="outline_alpha")
+        if self.texture_model not in TEXTURE_MODELS:
+            raise InputError(f"must be one of {', '.join(TEXTURE_MODELS)}, not {self.texture_model!r}",
+                             field="texture_model")
         if not 0.0 < self.texture_kept <= 1.0:
             raise InputError(f"must be in (0, 1], got {self.texture_kept}", field="texture_kept")
         if not (isinstance(self.texture_window, int | np.integer) and self.texture_window >= 3
@@ -232,6 +249,14 @@ def texture_kept(image_l: np.ndarray, background_l: np.ndarray, window: int, noi
         (Sobel units): the plate's texture the test can see (none beside a shadow's outline where
         the texture lies outside the shadow; the floor test decides there).
     """
+    beta, energy, _ = _texture_regression(image_l, background_l, window, noise, changed)
+    return beta, energy
+
+
+def _texture_regression(image_l: np.ndarray, background_l: np.ndarray, window: int, noise: float,
+                        changed: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`texture_kept`, and the (H, W) bool pixels that entered its sums (changed, not an edge
+    that is not the plate's)."""
     gi = [cv2.Sobel(image_l, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(image_l, cv2.CV_32F, 0, 1, ksize=3)]
     gb = [cv2.Sobel(background_l, cv2.CV_32F, 1, 0, ksize=3),
           cv2.Sobel(background_l, cv2.CV_32F, 0, 1, ksize=3)]
@@ -240,11 +265,58 @@ def texture_kept(image_l: np.ndarray, background_l: np.ndarray, window: int, noi
     inlier = ee_i <= 4.0 * ee_b + 9.0 * 24.0 * noise**2
     if changed is not None:
         inlier &= changed
-    inlier = inlier.astype(np.float32)
-    sib = _window_sum(inlier * (gi[0] * gb[0] + gi[1] * gb[1]), window)
-    sbb_in = _window_sum(inlier * ee_b, window)
+    weight = inlier.astype(np.float32)
+    sib = _window_sum(weight * (gi[0] * gb[0] + gi[1] * gb[1]), window)
+    sbb_in = _window_sum(weight * ee_b, window)
     beta = sib / np.maximum(sbb_in, 1e-6)
-    return beta.astype(np.float32), (sbb_in / float(window * window)).astype(np.float32)
+    return beta.astype(np.float32), (sbb_in / float(window * window)).astype(np.float32), inlier
+
+
+def _plane_rss(values: np.ndarray, weights: np.ndarray, window: int, at: tuple[np.ndarray, np.ndarray]
+               ) -> np.ndarray:
+    """Weighted least-squares residual of a plane ``a + b x + c y`` fitted to ``values`` over the
+    ``window`` x ``window`` box around each pixel ``at`` (rows, columns): ``(N,)`` float64."""
+    h, w = values.shape
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float64)
+    v = values.astype(np.float64)
+    wt = weights.astype(np.float64)
+
+    def box(x: np.ndarray) -> np.ndarray:
+        return cv2.boxFilter(x, cv2.CV_64F, (window, window), normalize=False,
+                             borderType=cv2.BORDER_CONSTANT)[at]
+
+    basis = (np.ones_like(v), xx - xx[at].mean(), yy - yy[at].mean()) if len(at[0]) else ()
+    if not basis:
+        return np.zeros(0)
+    a = np.empty((len(at[0]), 3, 3))
+    rhs = np.empty((len(at[0]), 3))
+    for i in range(3):
+        rhs[:, i] = box(wt * basis[i] * v)
+        for j in range(i, 3):
+            a[:, i, j] = a[:, j, i] = box(wt * basis[i] * basis[j])
+    vv = box(wt * v * v)
+    ridge = 1e-9 * np.maximum(np.trace(a, axis1=1, axis2=2), 1e-12)
+    theta = np.linalg.solve(a + ridge[:, None, None] * np.eye(3), rhs[..., None])[..., 0]
+    return np.maximum(vv - np.sum(theta * rhs, axis=1), 0.0)
+
+
+def penumbra_explains(image_l: np.ndarray, background_l: np.ndarray, window: int, use: np.ndarray,
+                      at: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """Whether a soft shadow explains the frame's lightness around pixels ``at`` better than a garment.
+
+    Two models of ``L + 16`` over the window, each with three parameters, fitted to the pixels
+    ``use`` (changed, not the outline of something that is not the plate's): a *shadow*, the
+    plate's ``L_bg + 16`` times a ratio that varies as a plane (the penumbra of an area light, and
+    where several lights' shadows overlap their product, is smooth at this scale), and a *garment*,
+    a plane of its own. A shadow keeps the plate's texture scaled by the ratio; a garment
+    replaces it. True where the shadow's residual is no larger.
+    """
+    ip = image_l.astype(np.float64) + 16.0
+    bp = background_l.astype(np.float64) + 16.0
+    u = use.astype(np.float64)
+    rss_shadow = _plane_rss(ip / bp, u * bp * bp, window, at)  # sum bp^2 (ratio - plane)^2
+    rss_garment = _plane_rss(ip, u, window, at)
+    return rss_shadow <= rss_garment
 
 
 def region_changed(diff: np.ndarray, window: int, threshold: float, noise_factor: float) -> np.ndarray:
@@ -308,11 +380,18 @@ def classify(image_lab: np.ndarray, background_lab: np.ndarray, config: Backgrou
             & (dl >= -config.shadow_lightness) & (dl <= config.highlight_lightness)
             & (chroma <= max(config.chroma_tolerance, 2.0 * noise))
         )  # fmt: skip
-        beta, energy = texture_kept(il[..., 0], bl[..., 0], config.texture_window, noise, changed)
+        beta, energy, inlier = _texture_regression(il[..., 0], bl[..., 0], config.texture_window, noise,
+                                                   changed)
         # a 3x3 Sobel pair on white noise of std s has E|g|^2 = 24 s^2 (its taps' squares sum to 12)
         textured = energy > (config.texture_snr**2) * 24.0 * noise**2
-        kept = beta / np.maximum(ratio, 1e-3)  # 1 for a shadow, 0 for a garment
-        lighting &= ~textured | (kept >= config.texture_kept)  # (a shadow's own edge may add more)
+        if config.texture_model == "penumbra":
+            at = np.nonzero(lighting & textured & changed)
+            explained = np.zeros(dl.shape, bool)
+            explained[at] = penumbra_explains(il[..., 0], bl[..., 0], config.texture_window, inlier, at)
+            lighting &= ~textured | explained
+        else:
+            kept = beta / np.maximum(ratio, 1e-3)  # 1 for a shadow, 0 for a garment
+            lighting &= ~textured | (kept >= config.texture_kept)  # (a shadow's own edge may add more)
     shadow = changed & lighting
     return Classified(changed & ~lighting, shadow, unchanged, ratio, textured, thr, noise, weak)
 
