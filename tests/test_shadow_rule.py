@@ -162,3 +162,53 @@ def test_occupied_rays_is_the_visual_hull_along_a_ray():
     crossing = occupied_rays([far, none, none, none], [solid[0], solid[1], everywhere, everywhere], floor)[0]
     assert len(far) > 500 and crossing.sum() > 20
     assert occ.mean() < 0.05 and occ[crossing].mean() < 0.1
+
+
+def test_a_view_where_the_performer_hides_the_floor_point_does_not_vote():
+    """A textured shadow candidate in view 0 whose floor point the other views see covered by the
+    performer (a dark shoe standing in a shadow ring: the ring's dilation reaches the shoe's edge,
+    and the shoe's ratio is not the shadow's) stays shadow: the hidden views do not vote against it."""
+    cams = RingRig(count=3, size=(160, 120)).cameras()
+    floor = FloorMaps.from_cameras(cams)
+    shape = (120, 160)
+    r = lambda xy: np.hypot(xy[..., 0] - 0.3, xy[..., 1])  # noqa: E731
+    spot = [_floor_pixels(c, lambda xy: r(xy) < 0.25) for c in cams]
+    ring = [_floor_pixels(c, lambda xy: (r(xy) >= 0.25) & (r(xy) < 0.4)) for c in cams]
+    textured = np.ones(shape, bool)
+    ratio0 = np.where(spot[0], 0.7, 1.0).astype(np.float32)
+    views = [S.Classified(np.zeros(shape, bool), spot[0], ~spot[0], ratio0, textured, 6.0, 1.0)]
+    for v in (1, 2):
+        ratio = np.where(spot[v], 0.3, np.where(ring[v], 0.7, 1.0)).astype(np.float32)
+        views.append(S.Classified(spot[v], ring[v], ~spot[v] & ~ring[v], ratio, textured, 6.0, 1.0))
+    assert spot[0].sum() > 50
+    out = confirm_shadows(views, floor)
+    assert out[0].shadow[spot[0]].mean() > 0.97
+
+
+def test_hull_checked_fill_drops_filled_floor_the_other_views_see_clear():
+    """Pixels the clean-up added on the floor stay where the other views' silhouettes leave room for
+    a body on their rays (on a box standing there) and go where those views see the floor clear."""
+    from pipeline.observe.shadows import hull_checked_fill
+
+    cams = RingRig(count=4, size=(160, 120)).cameras()
+    floor = FloorMaps.from_cameras(cams)
+    shape = (120, 160)
+    lo, hi = (-0.15, -0.15, 0.0), (0.15, 0.15, 1.7)
+    boxes = [_box_pixels(c, lo, hi, shape) for c in cams]
+    r = lambda xy: np.hypot(xy[..., 0], xy[..., 1])  # noqa: E731
+    patch = _floor_pixels(cams[0], lambda xy: (r(xy) > 0.7) & (r(xy) < 1.0))
+    patch &= ~ndimage.binary_dilation(boxes[0], iterations=4)
+    hole = ndimage.binary_erosion(boxes[0], iterations=3) & floor.on_floor[0]
+    hole = hole & (np.arange(shape[1])[None, :] % 4 == 0)  # thin stripes of the box left out
+    masks = [boxes[0] | patch] + boxes[1:]
+    views = []
+    for v in range(4):
+        fg = boxes[v] & ~hole if v == 0 else boxes[v]
+        views.append(S.Classified(fg, np.zeros(shape, bool), ~masks[v], np.ones(shape, np.float32),
+                                  np.zeros(shape, bool), 6.0, 1.0))
+    assert patch.sum() > 100 and hole.sum() > 20
+    out = hull_checked_fill(masks, views, floor)
+    assert not out[0][patch].any()
+    assert out[0][hole].all() and out[0][boxes[0]].all()
+    for v in range(1, 4):
+        assert (out[v] == masks[v]).all()

@@ -301,7 +301,8 @@ def _plane_rss(values: np.ndarray, weights: np.ndarray, window: int, at: tuple[n
 
 
 def penumbra_explains(image_l: np.ndarray, background_l: np.ndarray, window: int, use: np.ndarray,
-                      at: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+                      at: tuple[np.ndarray, np.ndarray], min_texture: float = 0.0
+                      ) -> tuple[np.ndarray, np.ndarray]:
     """Whether a soft shadow explains the frame's lightness around pixels ``at`` better than a garment.
 
     Two models of ``L + 16`` over the window, each with three parameters, fitted to the pixels
@@ -309,14 +310,24 @@ def penumbra_explains(image_l: np.ndarray, background_l: np.ndarray, window: int
     plate's ``L_bg + 16`` times a ratio that varies as a plane (the penumbra of an area light, and
     where several lights' shadows overlap their product, is smooth at this scale), and a *garment*,
     a plane of its own. A shadow keeps the plate's texture scaled by the ratio; a garment
-    replaces it. True where the shadow's residual is no larger.
+    replaces it. The two models differ only where the plate itself is no plane over those pixels:
+    the test decides where the plate's own residual from a plane exceeds ``min_texture`` (Lab L)
+    RMS per pixel, and there says shadow where the shadow's residual is no larger.
+
+    Returns
+    -------
+    decided, explained : (N,) bool for the pixels ``at``.
     """
     ip = image_l.astype(np.float64) + 16.0
     bp = background_l.astype(np.float64) + 16.0
     u = use.astype(np.float64)
     rss_shadow = _plane_rss(ip / bp, u * bp * bp, window, at)  # sum bp^2 (ratio - plane)^2
     rss_garment = _plane_rss(ip, u, window, at)
-    return rss_shadow <= rss_garment
+    rss_plate = _plane_rss(bp, u, window, at)
+    count = cv2.boxFilter(u, cv2.CV_64F, (window, window), normalize=False,
+                          borderType=cv2.BORDER_CONSTANT)[at]
+    decided = rss_plate > min_texture**2 * np.maximum(count - 3.0, 0.0)  # 3 parameters fitted
+    return decided, rss_shadow <= rss_garment
 
 
 def region_changed(diff: np.ndarray, window: int, threshold: float, noise_factor: float) -> np.ndarray:
@@ -386,9 +397,12 @@ def classify(image_lab: np.ndarray, background_lab: np.ndarray, config: Backgrou
         textured = energy > (config.texture_snr**2) * 24.0 * noise**2
         if config.texture_model == "penumbra":
             at = np.nonzero(lighting & textured & changed)
-            explained = np.zeros(dl.shape, bool)
-            explained[at] = penumbra_explains(il[..., 0], bl[..., 0], config.texture_window, inlier, at)
-            lighting &= ~textured | explained
+            decided, explained = penumbra_explains(il[..., 0], bl[..., 0], config.texture_window, inlier,
+                                                   at, min_texture=2.0 * noise)
+            textured[at] = decided  # (a plate that is a plane over the changed pixels tells nothing)
+            shadowlike = np.zeros(dl.shape, bool)
+            shadowlike[at] = explained
+            lighting &= ~textured | shadowlike
         else:
             kept = beta / np.maximum(ratio, 1e-3)  # 1 for a shadow, 0 for a garment
             lighting &= ~textured | (kept >= config.texture_kept)  # (a shadow's own edge may add more)
