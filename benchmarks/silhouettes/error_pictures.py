@@ -1,7 +1,8 @@
 """Pictures of the error pixels of background subtraction against the true masks.
 
 Each argument is SESSION:CAMERA:FRAMES; one PNG per argument in OUT_DIR: the frame beside its errors
-(red: extra, blue: missing, yellow: performer taken for shadow, teal: shadow removed)::
+(red: extra, orange: extra but half covered in the area-averaged true mask, which the fair IoU leaves
+undecided, blue: missing, yellow: performer taken for shadow, teal: shadow removed)::
 
     PYTHONPATH=$PWD python benchmarks/silhouettes/error_pictures.py OUT_DIR SESSION:3:20,40
 """
@@ -12,7 +13,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from pipeline.bench.silhouettes import _truth
+from pipeline.bench.silhouettes import _coverage, iou
 from pipeline.io.session import Session
 from pipeline.observe.colour import rgb_to_lab_fast
 from pipeline.observe.observations import ObservationConfig, Observer, silhouettes
@@ -29,17 +30,25 @@ def picture(session: Session, observer: Observer, cam: int, frame: int) -> np.nd
     m = silhouettes(lab, observer.backgrounds_lab, cfg, observer.config.smooth_radius, floor=observer.floor)[
         cam
     ]
-    t = _truth(session, cam, frame, observer.size)
+    cov = _coverage(session, cam, frame, observer.size)
+    t = cov > 0.5
     pic = (images[cam] * 0.5).astype(np.uint8)
     pic[m & t] = (images[cam][m & t] * 0.4 + 140).astype(np.uint8)
     pic[shadow & ~t & ~m] = (0, 110, 110)
     pic[shadow & t & ~m] = (255, 255, 0)
     pic[m & ~t] = (255, 0, 0)
+    pic[m & (cov == 0.5)] = (255, 160, 0)
     pic[~m & t & ~shadow] = (0, 0, 255)
     row = np.concatenate([images[cam], pic], 1)
-    iou = (m & t).sum() / (m | t).sum()
+    strict, fair = iou(m, cov)
     cv2.putText(
-        row, f"frame {frame} IoU {iou:.3f}", (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1
+        row,
+        f"frame {frame} IoU {fair:.3f} (strict {strict:.3f})",
+        (4, 14),
+        cv2.FONT_HERSHEY_SIMPLEX,
+        0.45,
+        (255, 255, 255),
+        1,
     )
     return row
 

@@ -49,6 +49,7 @@ smooth.
 from __future__ import annotations
 
 import logging
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -219,6 +220,14 @@ def difference_noise(diff: np.ndarray, floor: float = 0.5) -> float:
     return float(max(floor, np.sqrt(np.mean(mad**2))))
 
 
+def _crop_around(rows: np.ndarray, cols: np.ndarray, shape: tuple[int, ...], pad: int
+                 ) -> tuple[slice, slice]:
+    """The bounding box of pixels ``(rows, cols)`` grown by ``pad`` pixels, clipped to ``shape``: a
+    window filter of half-width ``<= pad`` at those pixels sees the same values in the crop."""
+    return (slice(max(0, int(rows.min()) - pad), min(shape[0], int(rows.max()) + pad + 1)),
+            slice(max(0, int(cols.min()) - pad), min(shape[1], int(cols.max()) + pad + 1)))
+
+
 def _window_sum(x: np.ndarray, size: int) -> np.ndarray:
     return cv2.boxFilter(x, cv2.CV_32F, (size, size), normalize=False, borderType=cv2.BORDER_REFLECT)
 
@@ -272,32 +281,34 @@ def _texture_regression(image_l: np.ndarray, background_l: np.ndarray, window: i
     return beta.astype(np.float32), (sbb_in / float(window * window)).astype(np.float32), inlier
 
 
-def _plane_rss(values: np.ndarray, weights: np.ndarray, window: int, at: tuple[np.ndarray, np.ndarray]
-               ) -> np.ndarray:
-    """Weighted least-squares residual of a plane ``a + b x + c y`` fitted to ``values`` over the
-    ``window`` x ``window`` box around each pixel ``at`` (rows, columns): ``(N,)`` float64."""
-    h, w = values.shape
+def _plane_rss(values: Sequence[np.ndarray], weights: np.ndarray, window: int,
+               at: tuple[np.ndarray, np.ndarray]) -> list[np.ndarray]:
+    """Weighted least-squares residuals of planes ``a + b x + c y`` fitted to each of ``values``
+    (one weight image for all: one normal matrix) over the ``window`` x ``window`` box around each
+    pixel ``at`` (rows, columns): per value image ``(N,)`` float64."""
+    h, w = weights.shape
     yy, xx = np.mgrid[0:h, 0:w].astype(np.float64)
-    v = values.astype(np.float64)
     wt = weights.astype(np.float64)
 
     def box(x: np.ndarray) -> np.ndarray:
         return cv2.boxFilter(x, cv2.CV_64F, (window, window), normalize=False,
                              borderType=cv2.BORDER_CONSTANT)[at]
 
-    basis = (np.ones_like(v), xx - xx[at].mean(), yy - yy[at].mean()) if len(at[0]) else ()
-    if not basis:
-        return np.zeros(0)
-    a = np.empty((len(at[0]), 3, 3))
-    rhs = np.empty((len(at[0]), 3))
-    for i in range(3):
-        rhs[:, i] = box(wt * basis[i] * v)
-        for j in range(i, 3):
-            a[:, i, j] = a[:, j, i] = box(wt * basis[i] * basis[j])
-    vv = box(wt * v * v)
-    ridge = 1e-9 * np.maximum(np.trace(a, axis1=1, axis2=2), 1e-12)
-    theta = np.linalg.solve(a + ridge[:, None, None] * np.eye(3), rhs[..., None])[..., 0]
-    return np.maximum(vv - np.sum(theta * rhs, axis=1), 0.0)
+    basis = (np.ones_like(wt), xx - xx[at].mean(), yy - yy[at].mean())  # 1, x, y
+    m = {(i, j): box(wt * basis[i] * basis[j]) for i in range(3) for j in range(i, 3)}
+    ridge = 1e-9 * np.maximum(m[0, 0] + m[1, 1] + m[2, 2], 1e-12)
+    a, b, c, d, e, f = m[0, 0] + ridge, m[0, 1], m[0, 2], m[1, 1] + ridge, m[1, 2], m[2, 2] + ridge
+    # the symmetric 3 x 3 normal matrix inverted by its cofactors (batched: no per-pixel solve)
+    cof = {(0, 0): d * f - e * e, (0, 1): c * e - b * f, (0, 2): b * e - c * d,
+           (1, 1): a * f - c * c, (1, 2): b * c - a * e, (2, 2): a * d - b * b}
+    det = a * cof[0, 0] + b * cof[0, 1] + c * cof[0, 2]
+    out = []
+    for x in values:
+        x = np.asarray(x, np.float64)
+        r = [box(wt * basis[i] * x) for i in range(3)]
+        quad = sum((1 if i == j else 2) * r[i] * r[j] * cof[i, j] for i in range(3) for j in range(i, 3))
+        out.append(np.maximum(box(wt * x * x) - quad / np.where(det > 0, det, np.inf), 0.0))
+    return out
 
 
 def penumbra_explains(image_l: np.ndarray, background_l: np.ndarray, window: int, use: np.ndarray,
@@ -318,12 +329,15 @@ def penumbra_explains(image_l: np.ndarray, background_l: np.ndarray, window: int
     -------
     decided, explained : (N,) bool for the pixels ``at``.
     """
-    ip = image_l.astype(np.float64) + 16.0
-    bp = background_l.astype(np.float64) + 16.0
-    u = use.astype(np.float64)
-    rss_shadow = _plane_rss(ip / bp, u * bp * bp, window, at)  # sum bp^2 (ratio - plane)^2
-    rss_garment = _plane_rss(ip, u, window, at)
-    rss_plate = _plane_rss(bp, u, window, at)
+    if not len(at[0]):
+        return np.zeros(0, bool), np.zeros(0, bool)
+    box_ = _crop_around(at[0], at[1], image_l.shape, window // 2)  # the work where it is asked
+    at = (at[0] - box_[0].start, at[1] - box_[1].start)
+    ip = image_l[box_].astype(np.float64) + 16.0
+    bp = background_l[box_].astype(np.float64) + 16.0
+    u = use[box_].astype(np.float64)
+    (rss_shadow,) = _plane_rss([ip / bp], u * bp * bp, window, at)  # sum bp^2 (ratio - plane)^2
+    rss_garment, rss_plate = _plane_rss([ip, bp], u, window, at)
     count = cv2.boxFilter(u, cv2.CV_64F, (window, window), normalize=False,
                           borderType=cv2.BORDER_CONSTANT)[at]
     decided = rss_plate > min_texture**2 * np.maximum(count - 3.0, 0.0)  # 3 parameters fitted
@@ -489,12 +503,15 @@ def soft_outline(mask: np.ndarray, image_lab: np.ndarray, background_lab: np.nda
     -------
     (H, W) bool, a subset of ``mask``.
     """
-    mask = np.asarray(mask, dtype=bool)
+    full = np.asarray(mask, dtype=bool)
+    if not full.any():
+        return full.copy()
+    rows, cols = np.nonzero(full)
+    crop = _crop_around(rows, cols, full.shape, window // 2 + 2)  # the work where the mask is
+    mask, image_lab, background_lab = full[crop], image_lab[crop], background_lab[crop]
     m8 = mask.astype(np.uint8)
     cross = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
     outline = mask & (cv2.erode(m8, cross, borderType=cv2.BORDER_REPLICATE) == 0)
-    if not outline.any():
-        return mask.copy()
     inner = cv2.erode(m8, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_REPLICATE).astype(np.float32)
     count = _window_sum(inner, window)
     ys, xs = np.nonzero(outline & (count > 0))
@@ -510,8 +527,8 @@ def soft_outline(mask: np.ndarray, image_lab: np.ndarray, background_lab: np.nda
     # min_contrast / 2): a garment pixel of another shade than its neighbours' mean is not a mix
     r = (image_lab[ys, xs] - b) - np.clip(a, 0.0, 1.0)[:, None] * fb
     drop &= np.sum(r * r, axis=1) <= (0.5 * min_contrast) ** 2
-    out = mask.copy()
-    out[ys[drop], xs[drop]] = False
+    out = full.copy()
+    out[ys[drop] + crop[0].start, xs[drop] + crop[1].start] = False
     return out
 
 
