@@ -487,17 +487,26 @@ def soft_outline(mask: np.ndarray, image_lab: np.ndarray, background_lab: np.nda
     plate at the pixel; ``F`` the mean colour of the silhouette's interior (pixels of ``mask`` whose
     3 x 3 neighbourhood is all in it) over a ``window`` x ``window`` box. The least-squares
     coverage is ``a = (I - B) . (F - B) / |F - B|^2``; an outline pixel (of ``mask``, with a
-    4-neighbour outside it) with ``a <= alpha`` leaves the silhouette: the subtraction calls a
-    pixel changed when the performer adds as little as ``threshold / |F - B|`` of a high-contrast
-    colour to it, so without this the silhouette is grown by the part-covered rim. Pixels where
-    ``|F - B| < min_contrast`` (the estimate would be noise) or with no interior pixel in the window
-    (a limb one or two pixels wide) keep their place. One pixel deep; nothing is added.
+    4-neighbour outside it) leaves the silhouette when ``a`` is clearly under ``alpha`` (by
+    ``confidence`` times its noise, ``noise / |F - B|``) and the mix explains it (the residual
+    ``|I - B - a (F - B)|`` at most ``min_contrast / 2``: a garment's piping of another shade is not
+    a mix): the subtraction calls a pixel changed when the performer adds as little as
+    ``threshold / |F - B|`` of a high-contrast colour to it, so without this the silhouette is grown
+    by the part-covered rim. Pixels where ``|F - B| < min_contrast`` (twice the change threshold:
+    below it the change test keeps only pixels more than half covered anyway) or with no interior
+    pixel in the window (a limb one or two pixels wide) keep their place. One pixel deep; nothing is
+    added.
 
     Parameters
     ----------
     mask : (H, W) bool silhouette.
     image_lab, background_lab : (H, W, 3) float32 CIELab frame and plate.
-    min_contrast : smallest ``|F - B|`` (Lab units) at which the coverage is estimated.
+    min_contrast : smallest ``|F - B|`` (Lab units) at which the coverage is estimated (twice the
+        change threshold).
+    alpha : the coverage an outline pixel must exceed.
+    window : side (pixels, odd) of the box ``F`` is averaged over.
+    noise, confidence : the frame's noise level (Lab units) and how many of its levels ``a`` must
+        lie under ``alpha``.
 
     Returns
     -------
