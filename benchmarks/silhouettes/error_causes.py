@@ -2,10 +2,11 @@
 
 Each error pixel of the observed silhouette (``Observer``, 320 px, clean plates) is put in one class:
 
-- extra, ``rim``: next to the true outline (within one pixel) and partly covered in the full-resolution
-  true mask (1 or 2 of its full-resolution pixel centres covered: the anti-aliased edge);
-- extra, ``tie``: exactly half covered (the area-averaged true mask calls it background);
-- extra, ``floor``: on the floor (its ray meets z = 0 in the capture area) and not a rim pixel:
+- extra, ``rim``: next to the true outline (within one pixel) and less than half covered in the
+  full-resolution true mask, but not empty (1 of 4 pixel centres at 640 -> 320: the anti-aliased edge);
+- extra, ``tie``: exactly half covered (the area-averaged true mask calls it background; the fair IoU
+  leaves it undecided);
+- extra, ``floor``: on the floor (its ray meets z = 0 in the capture area), neither rim nor tie:
   split by where the classification left it: ``floor/fg`` (the shadow rule called it performer),
   ``floor/hull`` (a shadow candidate the floor test turned into performer), ``floor/clean`` (added
   by the closing, hole filling or smoothing);
