@@ -21,14 +21,20 @@ A changed pixel is a *shadow* (or an illumination change), not the performer, by
   predicts from the plate's, or the plate's own
   (``min(|ab - r ab_bg|, |ab - ab_bg|) <= chroma_tolerance``), and, where the plate has
   texture (gradient energy over ``texture_snr`` times noise in a ``texture_window`` window), that
-  texture kept: the frame's lightness gradients, regressed on the plate's over the window, keep
-  at least ``texture_kept`` of the ratio's share of them. A shadow keeps the floor's texture; a
-  garment replaces it. Grey-on-grey legs fail one of these tests and stay. On a flat plate nothing
+  texture kept: over the window the frame is the plate times a ratio that varies smoothly (a
+  plane: the penumbra of an area light, several lights' shadows multiplied) at least as well as it
+  is a plane of its own (``texture_model="penumbra"``, :func:`penumbra_explains`), or, the earlier
+  test, the frame's lightness gradients regressed on the plate's keep at least ``texture_kept`` of
+  the ratio's share of them (``"gradient"``). A shadow keeps the floor's texture; a garment
+  replaces it. Grey-on-grey legs fail one of these tests and stay. On a flat plate nothing
   in one view tells a shadow from a flat garment of the same colour; :mod:`pipeline.observe.shadows`
   then asks the other views whether the floor point behind the pixel is darkened there too (a
   shadow lies on the floor; a leg does not).
 - ``"lightness"``: the earlier rule, chroma within ``chroma_tolerance`` and ``L`` at most
   ``shadow_lightness`` darker or ``highlight_lightness`` brighter (removes grey-on-grey garments).
+
+The outline of the cleaned silhouette keeps only the pixels the performer covers more than half
+of (:func:`soft_outline`: the coverage of a two-colour mix of the plate and the colour just inside).
 
 Morphological clean-up
 (:func:`clean_mask`) opens (then restores the outline the opening took off the kept body), closes
@@ -43,6 +49,7 @@ smooth.
 from __future__ import annotations
 
 import logging
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -56,6 +63,7 @@ log = logging.getLogger(__name__)
 
 
 SHADOW_RULES = ("texture", "lightness")
+TEXTURE_MODELS = ("penumbra", "gradient")
 
 
 @dataclass(frozen=True)
@@ -74,9 +82,15 @@ class BackgroundConfig:
     highlight_lightness : largest rise of ``L`` explained as an illumination change.
     shadow_ratio, highlight_ratio : range of ``(L + 16) / (L_bg + 16)`` a lighting change may cause
         (``"texture"`` rule).
-    texture_window : side of the window (pixels, odd) of the gradient correlation.
-    texture_kept : on a textured plate a shadow keeps at least this share of the plate's gradients
-        (scaled by the lightness ratio; :func:`texture_kept`).
+    texture_window : side of the window (pixels, odd) of the texture test.
+    texture_model : how the texture test tells a shadow on a textured plate from a garment:
+        ``"penumbra"`` (default: the plate times a ratio that varies as a plane over the window
+        explains the frame at least as well as a plane of its own, :func:`penumbra_explains`; a
+        soft shadow's edge and overlapping shadows of several lights pass) or ``"gradient"`` (the
+        frame's gradients keep ``texture_kept`` of the plate's, scaled by the ratio, which one
+        constant ratio per window assumes).
+    texture_kept : ``"gradient"`` model: on a textured plate a shadow keeps at least this share of
+        the plate's gradients (scaled by the lightness ratio; :func:`texture_kept`).
     texture_snr : the plate counts as textured where its gradient energy exceeds this many times
         (squared) that of the noise.
     region_window : side (pixels, odd) of the window of the region test: a pixel is also changed
@@ -85,6 +99,9 @@ class BackgroundConfig:
         zero; this finds garments whose colour is within the per-pixel noise of the plate's (0 = off).
     region_threshold : smallest mean Lab difference the region test calls changed (default 2.3, the
         just noticeable difference of CIELab).
+    outline_alpha : a pixel of the silhouette's outline stays only if its estimated coverage
+        (:func:`soft_outline`: the alpha of a two-colour mix of the plate and the performer's
+        colour just inside) exceeds this (0 = keep the outline as the subtraction found it).
     open_radius, close_radius : radii (pixels) of the clean-up discs (0 = skip).
     min_area : components smaller than this many pixels are removed (0 = keep all).
     fill_holes : fill enclosed holes of the mask.
@@ -99,10 +116,12 @@ class BackgroundConfig:
     shadow_ratio: float = 0.45
     highlight_ratio: float = 1.2
     texture_window: int = 7
+    texture_model: str = "penumbra"
     texture_kept: float = 0.5
     texture_snr: float = 8.0
     region_window: int = 5
     region_threshold: float = 2.3
+    outline_alpha: float = 0.5
     open_radius: int = 1
     close_radius: int = 2
     min_area: int = 50
@@ -120,6 +139,11 @@ class BackgroundConfig:
         if not (np.isfinite(self.highlight_ratio) and self.highlight_ratio >= 1.0 > self.shadow_ratio):
             raise InputError(f"need shadow_ratio < 1 <= highlight_ratio, got {self.shadow_ratio}, "
                              f"{self.highlight_ratio}", field="highlight_ratio")
+        if not 0.0 <= self.outline_alpha < 1.0:
+            raise InputError(f"must be in [0, 1), got {self.outline_alpha!r}", field="outline_alpha")
+        if self.texture_model not in TEXTURE_MODELS:
+            raise InputError(f"must be one of {', '.join(TEXTURE_MODELS)}, not {self.texture_model!r}",
+                             field="texture_model")
         if not 0.0 < self.texture_kept <= 1.0:
             raise InputError(f"must be in (0, 1], got {self.texture_kept}", field="texture_kept")
         if not (isinstance(self.texture_window, int | np.integer) and self.texture_window >= 3
@@ -196,6 +220,14 @@ def difference_noise(diff: np.ndarray, floor: float = 0.5) -> float:
     return float(max(floor, np.sqrt(np.mean(mad**2))))
 
 
+def _crop_around(rows: np.ndarray, cols: np.ndarray, shape: tuple[int, ...], pad: int
+                 ) -> tuple[slice, slice]:
+    """The bounding box of pixels ``(rows, cols)`` grown by ``pad`` pixels, clipped to ``shape``: a
+    window filter of half-width ``<= pad`` at those pixels sees the same values in the crop."""
+    return (slice(max(0, int(rows.min()) - pad), min(shape[0], int(rows.max()) + pad + 1)),
+            slice(max(0, int(cols.min()) - pad), min(shape[1], int(cols.max()) + pad + 1)))
+
+
 def _window_sum(x: np.ndarray, size: int) -> np.ndarray:
     return cv2.boxFilter(x, cv2.CV_32F, (size, size), normalize=False, borderType=cv2.BORDER_REFLECT)
 
@@ -226,6 +258,14 @@ def texture_kept(image_l: np.ndarray, background_l: np.ndarray, window: int, noi
         (Sobel units): the plate's texture the test can see (none beside a shadow's outline where
         the texture lies outside the shadow; the floor test decides there).
     """
+    beta, energy, _ = _texture_regression(image_l, background_l, window, noise, changed)
+    return beta, energy
+
+
+def _texture_regression(image_l: np.ndarray, background_l: np.ndarray, window: int, noise: float,
+                        changed: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`texture_kept`, and the (H, W) bool pixels that entered its sums (changed, not an edge
+    that is not the plate's)."""
     gi = [cv2.Sobel(image_l, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(image_l, cv2.CV_32F, 0, 1, ksize=3)]
     gb = [cv2.Sobel(background_l, cv2.CV_32F, 1, 0, ksize=3),
           cv2.Sobel(background_l, cv2.CV_32F, 0, 1, ksize=3)]
@@ -234,11 +274,74 @@ def texture_kept(image_l: np.ndarray, background_l: np.ndarray, window: int, noi
     inlier = ee_i <= 4.0 * ee_b + 9.0 * 24.0 * noise**2
     if changed is not None:
         inlier &= changed
-    inlier = inlier.astype(np.float32)
-    sib = _window_sum(inlier * (gi[0] * gb[0] + gi[1] * gb[1]), window)
-    sbb_in = _window_sum(inlier * ee_b, window)
+    weight = inlier.astype(np.float32)
+    sib = _window_sum(weight * (gi[0] * gb[0] + gi[1] * gb[1]), window)
+    sbb_in = _window_sum(weight * ee_b, window)
     beta = sib / np.maximum(sbb_in, 1e-6)
-    return beta.astype(np.float32), (sbb_in / float(window * window)).astype(np.float32)
+    return beta.astype(np.float32), (sbb_in / float(window * window)).astype(np.float32), inlier
+
+
+def _plane_rss(values: Sequence[np.ndarray], weights: np.ndarray, window: int,
+               at: tuple[np.ndarray, np.ndarray]) -> list[np.ndarray]:
+    """Weighted least-squares residuals of planes ``a + b x + c y`` fitted to each of ``values``
+    (one weight image for all: one normal matrix) over the ``window`` x ``window`` box around each
+    pixel ``at`` (rows, columns): per value image ``(N,)`` float64."""
+    h, w = weights.shape
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float64)
+    wt = weights.astype(np.float64)
+
+    def box(x: np.ndarray) -> np.ndarray:
+        return cv2.boxFilter(x, cv2.CV_64F, (window, window), normalize=False,
+                             borderType=cv2.BORDER_CONSTANT)[at]
+
+    basis = (np.ones_like(wt), xx - xx[at].mean(), yy - yy[at].mean())  # 1, x, y
+    m = {(i, j): box(wt * basis[i] * basis[j]) for i in range(3) for j in range(i, 3)}
+    ridge = 1e-9 * np.maximum(m[0, 0] + m[1, 1] + m[2, 2], 1e-12)
+    a, b, c, d, e, f = m[0, 0] + ridge, m[0, 1], m[0, 2], m[1, 1] + ridge, m[1, 2], m[2, 2] + ridge
+    # the symmetric 3 x 3 normal matrix inverted by its cofactors (batched: no per-pixel solve)
+    cof = {(0, 0): d * f - e * e, (0, 1): c * e - b * f, (0, 2): b * e - c * d,
+           (1, 1): a * f - c * c, (1, 2): b * c - a * e, (2, 2): a * d - b * b}
+    det = a * cof[0, 0] + b * cof[0, 1] + c * cof[0, 2]
+    out = []
+    for x in values:
+        x = np.asarray(x, np.float64)
+        r = [box(wt * basis[i] * x) for i in range(3)]
+        quad = sum((1 if i == j else 2) * r[i] * r[j] * cof[i, j] for i in range(3) for j in range(i, 3))
+        out.append(np.maximum(box(wt * x * x) - quad / np.where(det > 0, det, np.inf), 0.0))
+    return out
+
+
+def penumbra_explains(image_l: np.ndarray, background_l: np.ndarray, window: int, use: np.ndarray,
+                      at: tuple[np.ndarray, np.ndarray], min_texture: float = 0.0
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """Whether a soft shadow explains the frame's lightness around pixels ``at`` better than a garment.
+
+    Two models of ``L + 16`` over the window, each with three parameters, fitted to the pixels
+    ``use`` (changed, not the outline of something that is not the plate's): a *shadow*, the
+    plate's ``L_bg + 16`` times a ratio that varies as a plane (the penumbra of an area light, and
+    where several lights' shadows overlap their product, is smooth at this scale), and a *garment*,
+    a plane of its own. A shadow keeps the plate's texture scaled by the ratio; a garment
+    replaces it. The two models differ only where the plate itself is no plane over those pixels:
+    the test decides where the plate's own residual from a plane exceeds ``min_texture`` (Lab L)
+    RMS per pixel, and there says shadow where the shadow's residual is no larger.
+
+    Returns
+    -------
+    decided, explained : (N,) bool for the pixels ``at``.
+    """
+    if not len(at[0]):
+        return np.zeros(0, bool), np.zeros(0, bool)
+    box_ = _crop_around(at[0], at[1], image_l.shape, window // 2)  # the work where it is asked
+    at = (at[0] - box_[0].start, at[1] - box_[1].start)
+    ip = image_l[box_].astype(np.float64) + 16.0
+    bp = background_l[box_].astype(np.float64) + 16.0
+    u = use[box_].astype(np.float64)
+    (rss_shadow,) = _plane_rss([ip / bp], u * bp * bp, window, at)  # sum bp^2 (ratio - plane)^2
+    rss_garment, rss_plate = _plane_rss([ip, bp], u, window, at)
+    count = cv2.boxFilter(u, cv2.CV_64F, (window, window), normalize=False,
+                          borderType=cv2.BORDER_CONSTANT)[at]
+    decided = rss_plate > min_texture**2 * np.maximum(count - 3.0, 0.0)  # 3 parameters fitted
+    return decided, rss_shadow <= rss_garment
 
 
 def region_changed(diff: np.ndarray, window: int, threshold: float, noise_factor: float) -> np.ndarray:
@@ -302,11 +405,21 @@ def classify(image_lab: np.ndarray, background_lab: np.ndarray, config: Backgrou
             & (dl >= -config.shadow_lightness) & (dl <= config.highlight_lightness)
             & (chroma <= max(config.chroma_tolerance, 2.0 * noise))
         )  # fmt: skip
-        beta, energy = texture_kept(il[..., 0], bl[..., 0], config.texture_window, noise, changed)
+        beta, energy, inlier = _texture_regression(il[..., 0], bl[..., 0], config.texture_window, noise,
+                                                   changed)
         # a 3x3 Sobel pair on white noise of std s has E|g|^2 = 24 s^2 (its taps' squares sum to 12)
         textured = energy > (config.texture_snr**2) * 24.0 * noise**2
-        kept = beta / np.maximum(ratio, 1e-3)  # 1 for a shadow, 0 for a garment
-        lighting &= ~textured | (kept >= config.texture_kept)  # (a shadow's own edge may add more)
+        if config.texture_model == "penumbra":
+            at = np.nonzero(lighting & textured & changed)
+            decided, explained = penumbra_explains(il[..., 0], bl[..., 0], config.texture_window, inlier,
+                                                   at, min_texture=2.0 * noise)
+            textured[at] = decided  # (a plate that is a plane over the changed pixels tells nothing)
+            shadowlike = np.zeros(dl.shape, bool)
+            shadowlike[at] = explained
+            lighting &= ~textured | shadowlike
+        else:
+            kept = beta / np.maximum(ratio, 1e-3)  # 1 for a shadow, 0 for a garment
+            lighting &= ~textured | (kept >= config.texture_kept)  # (a shadow's own edge may add more)
     shadow = changed & lighting
     return Classified(changed & ~lighting, shadow, unchanged, ratio, textured, thr, noise, weak)
 
@@ -361,6 +474,71 @@ def clean_mask(mask: np.ndarray, config: BackgroundConfig | None = None,
             filled = m.astype(bool) | (filled & (allowed | small[labels]))
         m = filled
     return m.astype(bool)
+
+
+def soft_outline(mask: np.ndarray, image_lab: np.ndarray, background_lab: np.ndarray,
+                 min_contrast: float, alpha: float = 0.5, window: int = 5, noise: float = 0.0,
+                 confidence: float = 2.0) -> np.ndarray:
+    """The silhouette without the outline pixels the performer covers less than ``alpha`` of.
+
+    A pixel on the outline of a camera image (anti-aliased, or area-averaged to the tracking
+    resolution) mixes the performer's colour ``F`` and the plate's ``B``: ``I = a F + (1 - a) B``
+    (the compositing equation, read in CIELab: locally linear enough for the decision). ``B`` is the
+    plate at the pixel; ``F`` the mean colour of the silhouette's interior (pixels of ``mask`` whose
+    3 x 3 neighbourhood is all in it) over a ``window`` x ``window`` box. The least-squares
+    coverage is ``a = (I - B) . (F - B) / |F - B|^2``; an outline pixel (of ``mask``, with a
+    4-neighbour outside it) leaves the silhouette when ``a`` is clearly under ``alpha`` (by
+    ``confidence`` times its noise, ``noise / |F - B|``) and the mix explains it (the residual
+    ``|I - B - a (F - B)|`` at most ``min_contrast / 2``: a garment's piping of another shade is not
+    a mix): the subtraction calls a pixel changed when the performer adds as little as
+    ``threshold / |F - B|`` of a high-contrast colour to it, so without this the silhouette is grown
+    by the part-covered rim. Pixels where ``|F - B| < min_contrast`` (twice the change threshold:
+    below it the change test keeps only pixels more than half covered anyway) or with no interior
+    pixel in the window (a limb one or two pixels wide) keep their place. One pixel deep; nothing is
+    added.
+
+    Parameters
+    ----------
+    mask : (H, W) bool silhouette.
+    image_lab, background_lab : (H, W, 3) float32 CIELab frame and plate.
+    min_contrast : smallest ``|F - B|`` (Lab units) at which the coverage is estimated (twice the
+        change threshold).
+    alpha : the coverage an outline pixel must exceed.
+    window : side (pixels, odd) of the box ``F`` is averaged over.
+    noise, confidence : the frame's noise level (Lab units) and how many of its levels ``a`` must
+        lie under ``alpha``.
+
+    Returns
+    -------
+    (H, W) bool, a subset of ``mask``.
+    """
+    full = np.asarray(mask, dtype=bool)
+    if not full.any():
+        return full.copy()
+    rows, cols = np.nonzero(full)
+    crop = _crop_around(rows, cols, full.shape, window // 2 + 2)  # the work where the mask is
+    mask, image_lab, background_lab = full[crop], image_lab[crop], background_lab[crop]
+    m8 = mask.astype(np.uint8)
+    cross = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
+    outline = mask & (cv2.erode(m8, cross, borderType=cv2.BORDER_REPLICATE) == 0)
+    inner = cv2.erode(m8, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_REPLICATE).astype(np.float32)
+    count = _window_sum(inner, window)
+    ys, xs = np.nonzero(outline & (count > 0))
+    fsum = _window_sum(image_lab.astype(np.float32) * inner[..., None], window)
+    f = fsum[ys, xs] / count[ys, xs, None]
+    b = background_lab[ys, xs].astype(np.float32)
+    fb = f - b
+    norm2 = np.sum(fb * fb, axis=1)
+    a = np.sum((image_lab[ys, xs] - b) * fb, axis=1) / np.maximum(norm2, 1e-6)
+    # the estimate's noise along F - B is noise / |F - B|: only pixels clearly under alpha leave
+    drop = (norm2 >= min_contrast**2) & (a <= alpha - confidence * noise / np.sqrt(np.maximum(norm2, 1e-6)))
+    # and only pixels the two-colour mix explains (the residual under the change test's threshold,
+    # min_contrast / 2): a garment pixel of another shade than its neighbours' mean is not a mix
+    r = (image_lab[ys, xs] - b) - np.clip(a, 0.0, 1.0)[:, None] * fb
+    drop &= np.sum(r * r, axis=1) <= (0.5 * min_contrast) ** 2
+    out = full.copy()
+    out[ys[drop] + crop[0].start, xs[drop] + crop[1].start] = False
+    return out
 
 
 def fill_holes(mask: np.ndarray) -> np.ndarray:
