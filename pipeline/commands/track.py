@@ -32,6 +32,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="never restart a lost frame from the landmark seed (with SESSION/keypoints/ it does by default)",
     )  # fmt: skip
     parser.add_argument(
+        "--no-recover", action="store_true",
+        help="never search a drifting frame again from turned headings (without landmarks it does by default)",
+    )  # fmt: skip
+    parser.add_argument(
         "--optimiser",
         choices=TRACKER_METHODS,
         default="cmaes",
@@ -88,6 +92,7 @@ def config_from_args(args: argparse.Namespace):
         long_side=args.resolution,
         seed=args.seed,
         reinit=not args.no_reinit,
+        recover=not args.no_recover,
         silhouettes=args.silhouettes,
     )
 

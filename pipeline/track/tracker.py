@@ -28,6 +28,21 @@ pose's median landmark distance exceeds ``reinit_share`` of the image diagonal, 
 seeded by the triangulated landmarks (:mod:`pipeline.track.keypoint_seed`) and the better result kept.
 The root translation never leaves the box that at least two cameras see at pelvis height.
 
+Without landmarks a frame that drifts off the performer is **searched again from turned headings**
+(``recover``, issue 16 item 4): when its final-layer energy exceeds ``recover_energy`` times the
+median energy of the frames this pass tracked before it, the frame's search (the same optimiser and
+budget, a fresh start from ``P_0``) is run again from the estimate turned about the vertical by each
+of ``recover_headings``, and the lowest final-layer energy wins (the old estimate included, so a
+recovery never raises the frame's energy). This is the recursive filter's prediction step given
+more than one hypothesis when the one it had failed (chapter 3: the posterior is multimodal; 4.4.2
+starts the torso from several headings for the same reason). Measured on the widened raster set
+(benchmarks/track/README.md, "The widened set"): in a fast half-turn the search lags behind the
+turning body (the random walk's ``root_r`` step is 0.06 rad a frame, the turn up to 0.13), and once
+the heading is 20-30 degrees behind, the silhouettes pull the limbs into a wrong fit that the next
+frames keep; the true pose's energy is then far lower than the tracked one's (0.22 against 0.79 at
+turn_E_beige's frame 29), so it is the search, not the likelihood, that fails, and the energy rise
+shows it.
+
 Every frame is followed by a checkpoint (``OUT/checkpoint.npz``, written atomically, results only:
 the same bytes whenever the results are the same; its wall-clock seconds go to ``OUT/timings.json``);
 ``resume`` continues from it and gives the same result as an uninterrupted run, because each frame's
@@ -148,6 +163,11 @@ class TrackConfig:
     reinit_share : a frame is lost when its median landmark distance exceeds this share of the
         image diagonal (0.03: 66 px at 1080x1920, about 16 cm at 3.5 m) ...
     reinit_energy : ... or its energy this many times the median energy of the frames before.
+    recover : search a drifting frame again from turned headings (module docstring); used where the
+        landmark re-initialisation is not (no landmarks, or ``reinit`` off).
+    recover_energy : a frame drifts when its energy exceeds this many times the median energy of the
+        frames this pass tracked before it (at least two of them).
+    recover_headings : radians; the turns about the vertical the frame is searched again from.
     """
 
     particles: int = 200
@@ -166,6 +186,9 @@ class TrackConfig:
     reinit: bool = True
     reinit_share: float = 0.03
     reinit_energy: float = 3.0
+    recover: bool = True
+    recover_energy: float = 1.3
+    recover_headings: tuple[float, ...] = (-np.pi / 4, -np.pi / 8, np.pi / 8, np.pi / 4)
 
     def __post_init__(self) -> None:
         if self.silhouettes not in SILHOUETTE_SOURCES:
@@ -199,6 +222,9 @@ class TrackConfig:
             raise InputError(f"must be positive, got {self.noise_scale}", field="noise_scale")
         if not (self.reinit_share > 0 and self.reinit_energy > 1):
             raise InputError("reinit_share must be > 0 and reinit_energy > 1", field="reinit")
+        object.__setattr__(self, "recover_headings", tuple(float(a) for a in self.recover_headings))
+        if not self.recover_energy > 1 or not all(np.isfinite(self.recover_headings)):
+            raise InputError("recover_energy must be > 1 and recover_headings finite", field="recover")
 
     @property
     def cmaes_popsize(self) -> int:
@@ -272,6 +298,7 @@ class TrackRecord:
     evals: list[int] = field(default_factory=list)
     seconds: list[float] = field(default_factory=list)
     reinitialised: list[bool] = field(default_factory=list)  # searched again from the landmark seed
+    recovered: list[bool] = field(default_factory=list)  # searched again from turned headings, kept
 
     def arrays(self, dim: int) -> dict[str, np.ndarray]:
         def stack(x: list[np.ndarray]) -> np.ndarray:
@@ -286,6 +313,7 @@ class TrackRecord:
             "evals": np.asarray(self.evals, dtype=np.int64),
             "seconds": np.asarray(self.seconds, dtype=np.float64),
             "reinitialised": np.asarray(self.reinitialised, dtype=bool),
+            "recovered": np.asarray(self.recovered, dtype=bool),
         }
 
     def reordered(self, frames: Sequence[int]) -> TrackRecord:
@@ -306,10 +334,12 @@ class TrackRecord:
             evals=[int(e) for e in z["evals"]],
             seconds=[float(s) for s in z["seconds"]],
             reinitialised=[bool(r) for r in z["reinitialised"]] if "reinitialised" in z else [False] * n,
+            recovered=[bool(r) for r in z["recovered"]] if "recovered" in z else [False] * n,
         )
 
 
-_RECORD_FIELDS = ("frames", "poses", "best", "spread", "energy", "evals", "seconds", "reinitialised")
+_RECORD_FIELDS = ("frames", "poses", "best", "spread", "energy", "evals", "seconds", "reinitialised",
+                  "recovered")
 
 
 class Tracker:
@@ -441,6 +471,34 @@ class Tracker:
         seq.state = replace(seq.state, frame=(kept_state.frame if kept_state is not None else 0) + 1)
         return new, e, res
 
+    def _recover(self, seq: SequentialOptimiser, frame: int, est: np.ndarray, energy: float,
+                 lik: Likelihood) -> tuple[tuple[np.ndarray, float, object] | None, int]:
+        """Search ``frame`` again from ``est`` turned about the vertical by each of the configured
+        headings (fresh starts from ``P_0``, the frame's budget each); the best result if its
+        final-layer energy is below ``energy`` (else None), and the evaluations spent."""
+        after, kept_x0 = seq.state, seq.x0
+        yaw = [d.name for d in self.body.skeleton.dofs].index("root_yaw")
+        best, spent = None, 0
+        for k, turn in enumerate(self.config.recover_headings):
+            start = est.copy()
+            start[yaw] += turn
+            seq.state, seq.x0 = None, self.bounds.apply(start[None])[0]
+            res = seq.step(LayeredEnergy(lik, self.config.layers),
+                           rng=np.random.default_rng([self.config.seed, frame, 2, k]))  # fmt: skip
+            spent += int(res.n_evals)
+            new = self._estimate(res)
+            lik.set_layer(self.config.layers - 1)
+            e = float(lik(new[None])[0])
+            if e < (energy if best is None else best[1]):
+                best = (new, e, res, seq.state)
+        seq.x0 = kept_x0
+        if best is None:
+            seq.state = after
+            return None, spent
+        new, e, res, state = best
+        seq.state = replace(state, frame=(after.frame if after is not None else 1))
+        return (new, e, res), spent
+
     def _estimate(self, res) -> np.ndarray:
         if self.config.estimate == "mean":
             est = pose_mean(res.particles, self.body.skeleton, res.weights)
@@ -524,14 +582,26 @@ class Tracker:
                     self.reinitialised.append(f)
                     again_from_seed = True
                     log.info("frame %d: track lost; re-initialised from the landmarks (E=%.3g)", f, e_final)
+            recovered, extra_evals = False, 0
+            seeded = self.keypoints is not None and self.config.reinit  # the landmarks re-initialise
+            if (self.config.recover and not seeded
+                    and drifting(e_final, history, self.config.recover_energy)):
+                again, extra_evals = self._recover(seq, f, est, e_final, lik)
+                if again is not None:
+                    log.info("frame %d: energy %.3g, %.2fx the pass's median; found again from a turned "
+                             "heading (E=%.3g)", f, e_final, e_final / np.median(history),
+                             again[1])  # fmt: skip
+                    est, e_final, res = again
+                    recovered = True
             record.frames.append(f)
             record.poses.append(est)
             record.best.append(res.x.copy())
             record.spread.append(weighted_spread(res.particles, res.weights))
             record.energy.append(e_final)
-            record.evals.append(int(res.n_evals))
+            record.evals.append(int(res.n_evals) + extra_evals)
             record.seconds.append(time.perf_counter() - t0)
             record.reinitialised.append(again_from_seed)
+            record.recovered.append(recovered)
             if i == 0 and two_way:
                 anchor_state = seq.state
             if checkpoint is not None:
@@ -598,6 +668,11 @@ class Tracker:
         return record, state_of("state_"), anchor_state, z.get("model_colours")
 
 
+def drifting(energy: float, history: Sequence[float], ratio: float) -> bool:
+    """Whether a frame's energy is ``ratio`` times the median of this pass's earlier frames (two at least)."""
+    return len(history) >= 2 and energy > ratio * float(np.median(history))
+
+
 def tracking_order(frames: Sequence[int], anchor: int | None) -> tuple[list[int], int]:
     """The order :meth:`Tracker.run` tracks ``frames`` in and where its backward pass starts: ``anchor``
     and the frames after it, then the frames before it, nearest first (``anchor=None``: as given)."""
@@ -631,6 +706,7 @@ __all__ = [
     "TrackConfig",
     "TrackRecord",
     "Tracker",
+    "drifting",
     "joint_perturbation",
     "parse_likelihoods",
     "tracking_order",
