@@ -43,7 +43,11 @@ def test_outputs_exist_and_agree(tracked, session):
     pos = motion_positions(bvh)
     for k, name in enumerate(bvh.skeleton.names):
         np.testing.assert_allclose(pos[:, k], joints.positions[:, joints.names.index(name)], atol=1e-5)
-    assert report["totals"]["evaluations"] == 4 * 40 * 5
+    # the frame's budget; a drifting frame (from the third on) adds one run per turned heading
+    per_frame = report["per_frame"]["evaluations"]
+    assert per_frame[:2] == [40 * 5] * 2
+    assert set(per_frame) <= {40 * 5, 40 * 5 * (1 + len(SMALL.recover_headings))}
+    assert report["totals"]["evaluations"] == sum(per_frame)
     assert len(report["per_frame"]["seconds"]) == 4
 
 

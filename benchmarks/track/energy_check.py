@@ -55,11 +55,8 @@ true[:, 0:3] += truth_body.skeleton.rest_positions[0] - sk.rest_positions[0]
 
 cfg = TrackConfig(likelihoods=args.likelihood, silhouettes=args.silhouettes)
 observer = Observer(session, ObservationConfig(long_side=cfg.long_side, silhouettes=cfg.silhouettes))
-model_colours = None
-if cfg.needs_colour:
-    from pipeline.texture.model_colours import model_colours_lab
-
-    model_colours = model_colours_lab(args.subject)
+# the colours the run tracked with (blended from its first frame, or the subject's texture)
+model_colours = ck["model_colours"] if cfg.needs_colour and "model_colours" in ck else None
 tracker = Tracker(observer, body, cfg, fps=session.fps, model_colours=model_colours)
 gt = read_joints_csv(f"{args.session}/gt/joints.csv")
 
