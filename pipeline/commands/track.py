@@ -7,7 +7,7 @@ from pathlib import Path
 
 from pipeline.observe import SILHOUETTE_SOURCES
 from pipeline.optimise import METHODS, TRACKER_METHODS
-from pipeline.track import DIRECTIONS, SMOOTHING, TEMPORAL
+from pipeline.track import DIRECTIONS, SMOOTHING
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -33,7 +33,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
     parser.add_argument(
         "--no-recover", action="store_true",
-        help="never search a drifting frame again from turned headings (default: it does, without landmarks)",
+        help="never search a drifting frame again from turned headings (without landmarks it does by default)",
     )  # fmt: skip
     parser.add_argument(
         "--optimiser",
@@ -45,9 +45,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--popsize", type=int, default=40, help="CMA-ES population per generation (default 40)"
     )
-    parser.add_argument("--temporal", choices=TEMPORAL, default="random_walk",
-                        help="random_walk, constant_velocity (every DOF) or root_velocity (the six root "
-                             "DOFs) (default random_walk)")  # fmt: skip
+    parser.add_argument("--temporal", choices=["random_walk", "constant_velocity"], default="random_walk")
     parser.add_argument(
         "--perturbation",
         choices=["additive", "tangent"],

@@ -18,11 +18,10 @@
   the anchor; the spread-weighted two-pass smoother of the tracked poses.
 - :mod:`~pipeline.track.run`: ``track_session``, the whole of ``mocap track`` as one function.
 
-``DIRECTIONS``, ``SMOOTHING`` and ``TEMPORAL`` are the one tables of ``mocap track --direction`` /
-``--smooth`` / ``--temporal`` (CLI, tracker, batch manifest).
+``DIRECTIONS`` and ``SMOOTHING`` are the one tables of ``mocap track --direction`` / ``--smooth`` (CLI,
+tracker, batch manifest).
 """
 
 DIRECTIONS = ("auto", "forward", "both")  # pipeline.track.anchor.plan_direction
 SMOOTHING = ("rts", "none")  # rts: pipeline.track.rts_smoother through bidirectional.smooth_record
-TEMPORAL = ("random_walk", "constant_velocity", "root_velocity")  # pipeline.track.tracker.TrackConfig
 

@@ -4,9 +4,7 @@ Per frame ``t``:
 
 1. **Predict** with the temporal model ``p(x_t | x_{t-1})``: a random walk whose per-DOF standard
    deviations form the base perturbation covariance ``P_0`` (``constant_velocity`` additionally shifts
-   the carried particles by the last frame-to-frame change; ``root_velocity`` by that of the six root
-   DOFs only, the body's translation and heading, whose change from frame to frame is smooth where a
-   limb's estimate is noisier).
+   the carried particles by the last frame-to-frame change).
 2. **Update** by an optimiser over the image likelihood of the frame, ``particles x layers``
    evaluations, joint limits enforced by reflection (pipeline/optimise/bounds.py): CMA-ES (Alg. 8,
    the default: a population of ``popsize`` for ``particles x layers / popsize`` generations,
@@ -94,7 +92,6 @@ from pipeline.optimise import (
     TrackingState,
 )
 from pipeline.render.scene import Scene
-from pipeline.track import TEMPORAL
 from pipeline.track.keypoint_seed import frame_landmarks, root_bounds, seed_pose
 
 log = logging.getLogger(__name__)
@@ -151,7 +148,7 @@ class TrackConfig:
         written), ``"cma_annealing_first"`` (Alg. 9 as first read) or ``"apf"`` (Alg. 5).
     popsize : CMA-ES population per generation (``cmaes``, and any method whose population is a
         ``popsize``; the budget stays particles x layers).
-    temporal : ``"random_walk"``, ``"constant_velocity"`` or ``"root_velocity"`` (:data:`TEMPORAL`).
+    temporal : ``"random_walk"`` or ``"constant_velocity"``.
     noise_scale : multiplies the random-walk standard deviations.
     beta : across-frame covariance blend of Alg. 9, ``P_{0,t} = beta P_{0,t-1} + (1 - beta) P_0``.
     estimate : ``"mean"`` (weighted posterior mean, rotation-aware) or ``"best"`` (best particle).
@@ -211,8 +208,10 @@ class TrackConfig:
                 f"must be in [2, particles x layers = {self.particles * self.layers}], got {self.popsize}",
                 field="popsize",
             )
-        if self.temporal not in TEMPORAL:
-            raise InputError(f"must be one of {', '.join(TEMPORAL)}, not {self.temporal!r}", field="temporal")
+        if self.temporal not in ("random_walk", "constant_velocity"):
+            raise InputError(
+                f"must be 'random_walk' or 'constant_velocity', not {self.temporal!r}", field="temporal"
+            )
         if self.estimate not in ("mean", "best"):
             raise InputError(f"must be 'mean' or 'best', not {self.estimate!r}", field="estimate")
         if self.perturbation not in ("additive", "tangent"):
@@ -561,10 +560,8 @@ class Tracker:
             lik = self.likelihood(f)
             energy = LayeredEnergy(lik, self.config.layers)
             shift = None
-            if self.config.temporal != "random_walk" and len(past) >= 2:
+            if self.config.temporal == "constant_velocity" and len(past) >= 2:
                 shift = record.poses[past[-1]] - record.poses[past[-2]]
-                if self.config.temporal == "root_velocity":
-                    shift[6:] = 0.0  # the root's translation and rotation only
             kept_state = seq.state
             res = seq.step(energy, rng=np.random.default_rng([self.config.seed, f]), shift=shift)
             est = self._estimate(res)
