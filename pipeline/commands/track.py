@@ -33,7 +33,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
     parser.add_argument(
         "--no-recover", action="store_true",
-        help="never search a drifting frame again from turned headings (without landmarks it does by default)",
+        help="never search a drifting frame again from turned headings (default: it does, without landmarks)",
     )  # fmt: skip
     parser.add_argument(
         "--optimiser",
