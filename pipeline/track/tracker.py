@@ -39,9 +39,11 @@ starts the torso from several headings for the same reason). Measured on the wid
 (benchmarks/track/README.md, "The widened set"): in a fast half-turn the search lags behind the
 turning body (the random walk's ``root_r`` step is 0.06 rad a frame, the turn up to 0.13), and once
 the heading is 20-30 degrees behind, the silhouettes pull the limbs into a wrong fit that the next
-frames keep; the true pose's energy is then far lower than the tracked one's (0.22 against 0.79 at
+frames keep; the true pose's energy is then far lower than the tracked one's (0.26 against 0.80 at
 turn_E_beige's frame 29), so it is the search, not the likelihood, that fails, and the energy rise
-shows it.
+shows it. The thesis tracks the one hypothesis forwards; this search beyond it took turn_E_beige from
+86.0 to 23.3 mm and turnback_G from 71.5 to 32.6 mm (silhouettes + CIEDE2000), at four more frame
+budgets on a drifting frame only.
 
 Every frame is followed by a checkpoint (``OUT/checkpoint.npz``, written atomically, results only:
 the same bytes whenever the results are the same; its wall-clock seconds go to ``OUT/timings.json``);
