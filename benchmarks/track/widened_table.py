@@ -3,8 +3,10 @@
 """The README's widened-set table (issue 16 item 4) from two folders of ``mocap track`` outputs laid out
 as ``mocap bench track`` writes them (``WORK/out/<config>/<session>/``): per session the MPJPE mean and
 worst frame (as written, i.e. RTS-smoothed), the frames over 60 mm, the frames the tracker searched again
-from turned headings (``recovered`` in ``pose.npz``), seconds per frame, and the fitted standing height
-of the subject the run used (``SUBJECT/init/summary.json``) against the true one."""
+from turned headings and kept (``recovered`` in ``pose.npz``), seconds per frame, and the fitted standing
+height of the subject the run used (``SUBJECT/init/summary.json``) against the true one. A session whose
+before and after are the same folder (a link: no frame was searched again and kept, so the two runs are
+the same poses bit for bit) is marked as one run."""
 
 import argparse
 import json
@@ -23,6 +25,7 @@ def rows(folder: Path) -> dict[str, dict]:
         pose = np.load(run / "pose.npz")
         summary = json.loads((Path(rep["subject"]) / "init" / "summary.json").read_text())
         out[run.name] = {
+            "folder": str(run.resolve()),
             "mean_mm": float(per_frame.mean()),
             "max_mm": float(per_frame.max()),
             "worst_frame": int(per_frame.argmax()),
@@ -57,7 +60,9 @@ for name in before:
     b, a = before[name], after.get(name)
     short = name.split("_raster")[0]
     cells = [f"{b['mean_mm']:.1f} ({b['max_mm']:.0f} at {b['worst_frame']})", str(b["over_60"])]
-    if a is None:
+    if a is not None and a["folder"] == b["folder"]:  # one run: no frame was searched again and kept
+        cells += ["= before", "", "none kept", f"{b['s_per_frame']:.2f} (one run)"]
+    elif a is None:
         cells += ["-", "-", "-", f"{b['s_per_frame']:.2f}, -"]
     else:
         rec = ", ".join(str(f) for f in a["recovered_frames"]) or "none"
