@@ -19,12 +19,16 @@ from pipeline.synth.session import SynthConfig, make_session
 from pipeline.track.init import CapsuleShape, InitConfig, run_init
 from pipeline.track.run import open_session
 from pipeline.track.shape_fit import (
+    MAX_PROBE,
     JointShapeEnergy,
     ShapeFitSettings,
     SharpSilhouettes,
     candidate_frames,
     choose_frames,
     fit_shape,
+    height_profile,
+    parabola_minimum,
+    robust_frames,
     silhouette_descriptor,
     start_height,
 )
@@ -162,14 +166,12 @@ def test_joint_energy_is_the_mean_of_the_frames_xor(walk):
         JointShapeEnergy(shape, liks, observer.cameras, poses[:2], tz)
 
 
-def test_fit_shape_probes_the_height_when_the_poses_hold_it(walk):
-    # poses that "hold" the start height (a refit that keeps them, as poses fitted on a short body do):
-    # the shape step alone cannot leave the start, the height probes (+-4 cm, then doubled) can
+def _walk_energy(walk, frames, poses=None):
+    """The joint XOR of the capsule walk's ``frames`` (true poses unless ``poses``), start body 1.75 m."""
     session = open_session(walk)
     observer = Observer(session, ObservationConfig(long_side=200))
-    poses = np.load(walk / "gt" / "poses.npz")["poses"]
+    truth = np.load(walk / "gt" / "poses.npz")["poses"]
     shape = CapsuleShape()
-    frames = [0, 6, 11]
     body = shape.make(np.array([1.75]))
     liks = [
         make_likelihood("xor", observer.observe(f, colour=False), Scene(body.pose_vertices, observer.cameras,
@@ -177,19 +179,99 @@ def test_fit_shape_probes_the_height_when_the_poses_hold_it(walk):
         for f in frames
     ]  # fmt: skip
     tz = body.skeleton.dof_index("root_tz")
+    held = truth[frames] if poses is None else poses
+    return shape, JointShapeEnergy(shape, liks, observer.cameras, held, tz)
+
+
+def test_parabola_minimum_is_the_vertex_inside_the_samples():
+    x = np.linspace(1.70, 1.86, 5)
+    assert parabola_minimum(x, 3.0 * (x - 1.813) ** 2 + 0.1) == pytest.approx(1.813, abs=1e-9)
+    # least squares: the vertex of a noisy parabola stays close
+    noise = np.random.default_rng(0).normal(0.0, 1e-5, size=5)
+    assert parabola_minimum(x, (x - 1.79) ** 2 + noise) == pytest.approx(1.79, abs=2e-3)
+    assert parabola_minimum(x, -((x - 1.78) ** 2)) is None  # a maximum
+    assert parabola_minimum(x, (x - 1.95) ** 2) is None  # the minimum beyond the samples
+    assert parabola_minimum(x[:2], x[:2]) is None
+
+
+def test_robust_frames_leave_out_a_missed_pose():
+    used = robust_frames(np.array([0.06, 0.32, 0.09, 0.11]))  # jumps_B's frames, 51 the missed one
+    np.testing.assert_array_equal(used, [True, False, True, True])
+    assert robust_frames(np.array([0.1, 0.12, 0.15])).all()
+    assert robust_frames(np.zeros(3)).all()
+
+
+def test_height_profile_walks_to_the_minimum_between_its_steps():
+    # an energy whose minimum (1.913 m) is beyond the first stencil (1.67-1.83 m, step 4 cm) and
+    # between two steps: the stencil moves, and the parabola reads the minimum to a millimetre
+    shape = CapsuleShape()
     calls = []
 
-    def keep(k, b, pose):
+    def posed_at(f):
+        calls.append(float(f[0]))
+        e = 2.0 * (f[0] - 1.913) ** 2 + 0.05
+        return np.zeros((2, 25)), e, np.array([e, e])
+
+    class Energy:
+        pass
+
+    energy = Energy()
+    energy.shape = shape
+    prof = height_profile(energy, np.array([1.75]), 0.04, 5, posed_at)
+    assert prof.heights[prof.best] == pytest.approx(1.913, abs=1e-3)
+    assert prof.vertex == pytest.approx(1.913, abs=1e-3)
+    assert len(calls) == len(set(np.round(calls, 5)))  # no height refitted twice
+    assert max(calls) <= 1.75 + MAX_PROBE + 1e-9
+    # at the shape space's bound the stencil stops there
+    prof = height_profile(energy, np.array([2.0]), 0.04, 5, lambda f: (None, float((f[0] - 2.3) ** 2), None))
+    assert prof.heights[prof.best] == pytest.approx(shape.upper[0])
+
+
+def test_fit_shape_finds_the_height_the_held_poses_keep(walk):
+    # poses that "hold" any height (a refit that keeps them, as poses fitted on a short body do): the
+    # shape step alone cannot leave the 1.75 m start; the height profile finds the true 1.90 m
+    frames = [0, 6, 11]
+    shape, energy = _walk_energy(walk, frames)
+    calls = []
+
+    def keep(k, body, pose, rng):
         calls.append(k)
         return pose, 0.0
 
-    energy = JointShapeEnergy(shape, liks, observer.cameras, poses[frames], tz)
-    settings = ShapeFitSettings(rounds=3, evals=40, probe=0.04, sigma=1e-6)  # the shape step stays put
+    settings = ShapeFitSettings(rounds=2, evals=40, probe=0.04, sigma=1e-6)  # the shape step stays put
     features, out, records = fit_shape(energy, np.array([1.75]), settings, np.random.default_rng(0), keep)
-    assert [r["probes"][1]["height"] for r in records][:2] == pytest.approx([1.79, 1.87], abs=1e-4)
-    assert abs(features[0] - TALL) < 0.03, records
-    assert len(calls) == 3 * 3 * len(frames)  # three bodies a round, every frame refitted
-    assert out.shape == (3, poses.shape[1])
+    assert abs(features[0] - TALL) < 0.01, records
+    first = [p["height"] for p in records[0]["profile"]]
+    assert first[:5] == pytest.approx([1.67, 1.71, 1.75, 1.79, 1.83], abs=1e-4)  # then moved up
+    assert max(first) > 1.83
+    assert np.diff(sorted(p["height"] for p in records[1]["profile"])).min() < 0.021  # the step halved
+    assert len(calls) % len(frames) == 0 and out.shape == (3, 25)
+    assert records[-1]["energy"] <= records[0]["energy_before"]
+
+
+def test_fit_shape_leaves_a_missed_pose_out(walk):
+    # one frame's pose badly wrong (turned 90 degrees, a leg kicked up): its XOR is several times the
+    # others', it takes no part in the shape, and the height is still found
+    frames = [0, 6, 11]
+    truth = np.load(walk / "gt" / "poses.npz")["poses"][frames]
+    bad = truth.copy()
+    sk = CapsuleShape().make(np.array([1.75])).skeleton
+    bad[1, sk.dof_index("root_yaw")] += np.pi / 2
+    bad[1, sk.dof_index("l_hip_flexion")] += 1.2
+    shape, energy = _walk_energy(walk, frames, bad)
+    seen = []
+
+    def keep(k, body, pose, rng):
+        seen.append(k)
+        return pose, 0.0
+
+    settings = ShapeFitSettings(rounds=2, evals=40, probe=0.04, sigma=1e-6)
+    features, out, records = fit_shape(energy, np.array([1.75]), settings, np.random.default_rng(0), keep)
+    assert records[0]["left_out"] == [1] and records[1]["left_out"] == [1]
+    assert records[0]["per_frame"][1] > 2 * np.median(records[0]["per_frame"])
+    assert seen.count(1) == 1  # refitted once, on the final body
+    assert abs(features[0] - TALL) < 0.01, records
+    np.testing.assert_array_equal(energy.weights, 1.0)  # restored
 
 
 def test_fast_makehuman_bodies_match_make_subject(small_shape_space, mocap_assets):

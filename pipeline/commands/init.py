@@ -38,13 +38,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="bodies tried per shape round, each scored on all shape frames (default 600)",
     )  # fmt: skip
     parser.add_argument(
-        "--shape-pose-evals", type=int, default=10_000,
-        help="whole-pose evaluations per shape frame and body after each shape step (default 10000; 0: none)",
+        "--shape-pose-evals", type=int, default=5_000,
+        help="whole-pose evaluations per shape frame and height of the shape rounds' height profile "
+        "(default 5000; 0: none)",
     )  # fmt: skip
     parser.add_argument(
         "--shape-probe", type=float, default=0.04,
-        help="metres: each shape round also tries bodies this much shorter and taller, the poses refitted "
-        "(default 0.04; 0 = none)",
+        help="metres: the height step of the first shape round's height profile, halved every round, "
+        "the poses refitted at every height (default 0.04; 0 = none)",
     )  # fmt: skip
     parser.add_argument(
         "--resolution", type=int, default=240, help="longer image side for the fit (default 240)"

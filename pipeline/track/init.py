@@ -18,11 +18,12 @@ CMA-Annealing (Alg. 9) in the hierarchy of fig. 4.18:
    capsule body) fitted over several frames at once (:mod:`pipeline.track.shape_fit`; issue 16): the
    fitted frame and ``shape_frames - 1`` more chosen across the take, spread in time and unlike in
    silhouette, each posed by stages 1-5 on the start body; then ``shape_rounds`` rounds of a shape
-   step (CMA-ES on the mean of their XOR energies, the poses held, the root heights free) and
-   height probes (the body ``shape_probe`` shorter / taller, every frame's whole pose refitted by
-   stage 5's CMA-ES; the lowest joint energy wins). The thesis fits the shape on the one frame
-   (fig. 4.19, columns 5-6) with the pose in small ranges: there a bent knee reads as a short leg,
-   and a budget of 144 bodies moved the height 2 mm.
+   step (CMA-ES on the mean of their XOR energies, the poses held, the root heights free) and a
+   height profile (heights ``shape_probe`` apart, halved every round, every frame's whole pose
+   refitted in small ranges by stage 5's CMA-ES at each; the minimum of a parabola through them).
+   Frames whose pose fits twice as badly as the median frame's are left out of the shape. The
+   thesis fits the shape on the one frame (fig. 4.19, columns 5-6) with the pose in small ranges:
+   there a bent knee reads as a short leg, and a budget of 144 bodies moved the height 2 mm.
 
 The needle body (``--body needle``, thesis 4.3.1) runs stages 1-6 on the capsule body, then
 :func:`fit_needle_body`: the needles fitted over the shape frames and the poses refitted on the
@@ -39,8 +40,9 @@ starts from a high quantile of the silhouettes' apparent heights over the take
 Cost: stages 1-5 cost about ``(9 + 3 * headings) * particles * layers + restarts * refine_evals``
 energy evaluations per frame (~1.2 ms of CPU each, nearly independent of the resolution), the
 fitted frame with ``refine_restarts`` runs of stage 5, the other shape frames one; each shape round
-``shape_evals`` bodies (~7 ms + 1.2 ms per frame each) and ``3 * shape_frames * shape_pose_evals``
-pose evaluations (the probes). The defaults: about 0.3 M evaluations, SHAPE_COST_NOTE.
+``shape_evals`` bodies (~7 ms + 1.2 ms per frame each) and about ``6 * shape_frames *
+shape_pose_evals`` pose evaluations (the profile's five heights and its parabola's minimum). The
+defaults: about 0.35 M evaluations.
 
 With 2D landmarks (``SESSION/keypoints/``, ``mocap segment``; issue #15) the landmarks of the frame
 are triangulated (RANSAC over views) and seed the root position, the heading and the limbs
@@ -122,10 +124,12 @@ class InitConfig:
     shape_frames : frames the shape is fitted over (the fitted one included; 1 = that frame only).
     shape_rounds : rounds of shape step + pose step.
     shape_evals : bodies evaluated per shape step (CMA-ES; each scored on all shape frames).
-    shape_pose_evals : whole-pose evaluations (CMA-ES, ``refine_sigma``) per frame and body after each
-        shape step (0: none).
-    shape_probe : metres; the shape rounds also try bodies this much shorter and taller, the poses
-        refitted (0: no probes; :func:`pipeline.track.shape_fit.fit_shape`).
+    shape_pose_evals : whole-pose evaluations (CMA-ES) per frame and height of the shape rounds'
+        height profile (0: none).
+    shape_pose_sigma : radians; the initial step of those pose refits (small ranges, thesis 4.4.2; the
+        root position a tenth of it in metres).
+    shape_probe : metres; the height step of the first round's height profile (halved every round;
+        0: no profile; :func:`pipeline.track.shape_fit.height_profile`).
     needle_rounds : ``--body needle``: rounds of needle fit + pose refit on the needle body
         (:func:`fit_needle_body`).
     seed : random seed.
@@ -145,8 +149,9 @@ class InitConfig:
     shape_frames: int = 4
     shape_rounds: int = 2
     shape_evals: int = 600
-    shape_pose_evals: int = 10_000
+    shape_pose_evals: int = 5_000
     shape_probe: float = 0.04
+    shape_pose_sigma: float = 0.1
     fit_energy: str = "xor"
     needle_rounds: int = 2
     seed: int = 0
@@ -184,6 +189,8 @@ class InitConfig:
             raise InputError(f"must be >= 0, got {self.shape_pose_evals}", field="shape_pose_evals")
         if self.needle_rounds < 0:
             raise InputError(f"must be >= 0, got {self.needle_rounds}", field="needle_rounds")
+        if not self.shape_pose_sigma > 0:
+            raise InputError(f"must be positive, got {self.shape_pose_sigma}", field="shape_pose_sigma")
         if not 0.0 <= self.shape_probe <= MAX_PROBE:
             raise InputError(f"must be in [0, {MAX_PROBE}] m, got {self.shape_probe}", field="shape_probe")
 
@@ -652,7 +659,10 @@ def initialise(
         if shape_dir is not None:
             shape_dir.mkdir(parents=True, exist_ok=True)
 
-        def refine(k: int, new_body: Body, p: np.ndarray) -> tuple[np.ndarray, float]:
+        def refine(
+            k: int, new_body: Body, p: np.ndarray, gen: np.random.Generator
+        ) -> tuple[np.ndarray, float]:
+            """Frame k's pose refitted on ``new_body`` from ``p`` (the stage-5 CMA-ES, small steps)."""
             fp = fits[k]
             limits = load_joint_limits(new_body.skeleton)
             scene = Scene(
@@ -664,9 +674,11 @@ def initialise(
             lik.set_layer(config.layers - 1)
             if config.shape_pose_evals == 0:
                 return p, float(lik(p[None])[0])
+            # the pose adjusted in small ranges with the shape (thesis 4.4.2)
             return whole_pose(
                 lik, p, Bounds(limits.lower, limits.upper), new_body.skeleton, evals=config.shape_pose_evals,
-                restarts=1, sigma=config.refine_sigma, popsize=config.refine_popsize, rng=rng,
+                restarts=1, sigma=config.shape_pose_sigma, popsize=config.refine_popsize, rng=gen,
+                sigma_root=0.1 * config.shape_pose_sigma,
             )  # fmt: skip
 
         def on_round(r: int, feats: np.ndarray, ps: np.ndarray, per_frame: np.ndarray) -> None:
@@ -704,6 +716,7 @@ def initialise(
                 "rounds": config.shape_rounds,
                 "evals": config.shape_evals,
                 "pose_evals": config.shape_pose_evals,
+                "pose_sigma": config.shape_pose_sigma,
                 "probe_m": config.shape_probe,
             },
         }

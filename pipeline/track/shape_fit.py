@@ -16,14 +16,19 @@ take, each with its own pose:
   quantile of the apparent heights over the take, not the median of the first frames);
 - :class:`JointShapeEnergy`: the mean over the frames of the per-frame silhouette XOR energies of one
   body posed per frame (the root height of every frame free: a longer leg lifts the hips);
-- :func:`fit_shape`: CMA-ES (Alg. 8) on the joint energy with the poses held, then every frame's whole
-  pose refined on the new body (a callback: the init's whole-pose stage), alternately for a number
-  of rounds.
+- :func:`robust_frames`: the frames whose pose fits no worse than twice the median frame's; the
+  others (a pose the hierarchy missed) are left out of the shape;
+- :func:`height_profile`: the joint energy along the height, every frame's pose refitted in small
+  ranges at each height tried (thesis 4.4.2: "the pose configuration is also adjusted but
+  constrained to small search ranges"), its minimum read from a parabola through the heights;
+- :func:`fit_shape`: CMA-ES (Alg. 8) on the joint energy with the poses held (the root heights
+  free), then the height profile, alternately for a number of rounds, the profile's step halved
+  each round.
 
 Costs (measured, benchmarks/init/README.md): a MakeHuman body costs ~7 ms to make (the linear maps
 of :meth:`pipeline.track.init.MakeHumanShape.make`), a frame's XOR ~1 ms per body at 240 px; a shape
-step of ``evals`` bodies over ``K`` frames costs ``evals * (7 + K) ms`` and a pose step ``K *
-pose_evals`` XOR evaluations (~1 ms each).
+step of ``evals`` bodies over ``K`` frames costs ``evals * (7 + K) ms`` and a height of the profile
+``K * pose_evals`` XOR evaluations (~1 ms each).
 """
 
 from __future__ import annotations
@@ -50,6 +55,8 @@ SURVEY_FRAMES = 48  # candidate frames surveyed over the take (evenly spaced)
 START_QUANTILE = 0.9  # start_height: quantile of the apparent heights over the take
 SHARP_FACTOR = 4.0  # SharpSilhouettes: subtract at up to this many times the fit's resolution
 TIME_WEIGHT = 2.0  # choose_frames: distance of the take's two ends, in robust descriptor units
+PROFILE_POINTS = 5  # height_profile: heights per stencil
+OUTLIER_FACTOR = 2.0  # robust_frames: a frame fitting this many times worse than the median is left out
 
 
 # --------------------------------------------------------------------------------------------------
@@ -263,7 +270,8 @@ def start_height(heights: np.ndarray, quantile: float = START_QUANTILE) -> float
 
 
 class JointShapeEnergy:
-    """Mean over frames of the per-frame energies of one body shape, each frame with its own pose.
+    """Mean over frames of the per-frame energies of one body shape, each frame with its own pose
+    (weighted by ``weights``, default 1: :func:`fit_shape` sets 0 for the frames it leaves out).
 
     ``x`` rows are ``(features, root heights of the K frames)``: the root height (``root_tz``, a
     displacement from the rest hips) follows the shape, since a longer leg under a bent knee lifts
@@ -285,6 +293,7 @@ class JointShapeEnergy:
         self.tz = int(tz)
         self.n_features = len(shape.names)
         self.per_frame = np.zeros((0, len(self.likelihoods)))
+        self.weights = np.ones(len(self.likelihoods))  # of the frames in the mean (0: left out)
 
     @property
     def n_frames(self) -> int:
@@ -311,16 +320,17 @@ class JointShapeEnergy:
         for f, lik in enumerate(self.likelihoods):
             out[:, f] = lik.energy_from_screen(project_vertices(verts[:, f], self.cameras))
         self.per_frame = out
-        return out.mean(axis=1)
+        w = np.asarray(self.weights, dtype=np.float64)
+        return out @ w / w.sum()
 
 
 @dataclass(frozen=True)
 class ShapeFitSettings:
     """Budget of :func:`fit_shape`: ``rounds`` of a shape step of ``evals`` bodies (CMA-ES, initial
     step ``sigma`` times each feature's range in the first round, ``sigma / 3`` after; the root
-    heights ``sigma_tz`` metres), then the height probes ``+-probe`` metres (halved after a round
-    the middle one wins, doubled up to 4 times after one an end wins; 0: no probes) with every
-    frame's pose refitted (the callback's budget)."""
+    heights ``sigma_tz`` metres), then a height profile (:func:`height_profile`) with ``points``
+    heights ``probe`` metres apart in the first round (``probe / 2`` in the second, and so on; 0: no
+    profile), every frame's pose refitted at each."""
 
     rounds: int = 2
     evals: int = 600
@@ -328,6 +338,7 @@ class ShapeFitSettings:
     sigma: float = 0.15
     sigma_tz: float = 0.02
     tz_range: float = 0.15
+    points: int = PROFILE_POINTS
 
     def __post_init__(self) -> None:
         if self.rounds < 1:
@@ -336,6 +347,139 @@ class ShapeFitSettings:
             raise InputError(f"must be at least {MIN_SHAPE_EVALS}, got {self.evals}", field="shape_evals")
         if not 0.0 <= self.probe <= MAX_PROBE:
             raise InputError(f"must be in [0, {MAX_PROBE}] m, got {self.probe}", field="shape_probe")
+        if self.points < 3 or self.points % 2 == 0:
+            raise InputError(f"must be odd and at least 3, got {self.points}", field="points")
+
+
+def parabola_minimum(x: np.ndarray, y: np.ndarray) -> float | None:
+    """Where the least-squares parabola through ``(x, y)`` has its minimum, or None where it opens
+    downwards or the minimum lies outside ``[min x, max x]``."""
+    x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
+    if len(x) < 3:
+        return None
+    c = x.mean()
+    a, b, _ = np.polyfit(x - c, y, 2)
+    if not a > 0:
+        return None
+    v = c - b / (2.0 * a)
+    return float(v) if x.min() <= v <= x.max() else None
+
+
+def robust_frames(per_frame: np.ndarray, factor: float = OUTLIER_FACTOR) -> np.ndarray:
+    """(K,) bool: the frames whose energy is at most ``factor`` times the median of the frames'.
+
+    A frame whose pose the hierarchy missed (a leg crossed over, an arm inside the torso) fits its
+    silhouettes several times worse than the others (jumps_B frame 51: XOR 0.32 against 0.06-0.11
+    for the other frames and for the true body in the true pose on every frame); a body fitted to it
+    grows to cover the missed limb (benchmarks/init/README.md). Such frames are left out of the shape.
+    """
+    e = np.asarray(per_frame, dtype=np.float64)
+    med = float(np.median(e))
+    return e <= factor * med if med > 0 else np.ones(len(e), dtype=bool)
+
+
+@dataclass
+class Profile:
+    """The joint energy along the height (:func:`height_profile`): ``heights`` (P,) metres, ``energies``
+    (P,), ``poses`` (P, K, D), ``per_frame`` (P, K); ``best`` the index of the chosen height."""
+
+    heights: list[float] = field(default_factory=list)
+    energies: list[float] = field(default_factory=list)
+    poses: list[np.ndarray] = field(default_factory=list)
+    per_frame: list[np.ndarray] = field(default_factory=list)
+    vertex: float | None = None
+    best: int = 0
+
+
+def height_profile(
+    energy: JointShapeEnergy,
+    features: np.ndarray,
+    step: float,
+    points: int,
+    posed_at: Callable[[np.ndarray], tuple[np.ndarray, float, np.ndarray]],
+    max_shift: float = MAX_PROBE,
+) -> Profile:
+    """The joint energy as a function of the height feature, the other features held and every
+    frame's pose refitted at each height (``posed_at(features) -> (poses, energy, per_frame)``).
+
+    ``points`` heights ``step`` apart centred on the current one; while the lowest is at an end
+    (and the shape space's bound is not), the stencil moves there (up to ``max_shift`` from the
+    start). The height is then the minimum of the least-squares parabola through the ``points``
+    heights around the lowest, refitted there, kept if its energy is not above the lowest sample's.
+
+    Why a profile: the poses fitted on a body make up for its height (a short body reaches the
+    outline with straighter legs and a tilted pelvis), so with the poses held the shape step keeps
+    the height it started from, and a few probes move it in whole steps (before: +-4 cm, then +-8 or
+    +-2: jumps_B ended 1.1 cm tall, armup_C 3 cm short). The parabola reads the minimum between the
+    steps; its points share the pose refits' random numbers, so their differences are the height's.
+    """
+    shape = energy.shape
+    h = shape.names.index("height")
+    lo, hi = float(shape.lower[h]), float(shape.upper[h])
+    prof = Profile()
+    done: dict[float, int] = {}
+
+    def at(height: float) -> int:
+        height = float(np.clip(height, lo, hi))
+        key = round(height, 5)
+        if key not in done:
+            f = features.copy()
+            f[h] = height
+            poses, e, per = posed_at(f)
+            done[key] = len(prof.heights)
+            prof.heights.append(height)
+            prof.energies.append(float(e))
+            prof.poses.append(poses)
+            prof.per_frame.append(per)
+        return done[key]
+
+    start = float(features[h])
+    centre = start
+    half = (points - 1) // 2
+    while True:
+        idx = [at(centre + j * step) for j in range(-half, half + 1)]
+        best = min(idx, key=lambda i: prof.energies[i])
+        hb = prof.heights[best]
+        at_end = best in (idx[0], idx[-1]) and lo + 1e-6 < hb < hi - 1e-6
+        if not at_end or abs(hb - start) + half * step > max_shift + 1e-9:
+            break
+        centre = hb
+    near = sorted(range(len(prof.heights)), key=lambda i: abs(prof.heights[i] - hb))[:points]
+    xs, ys = np.array(prof.heights)[near], np.array(prof.energies)[near]
+    v = parabola_minimum(xs, ys)
+    prof.best = best
+    if v is not None:
+        prof.vertex = v
+        i = at(v)
+        if prof.energies[i] <= prof.energies[best]:
+            prof.best = i
+    return prof
+
+
+def _poser(
+    energy: JointShapeEnergy,
+    refine_pose: Callable[..., tuple[np.ndarray, float]],
+    held: np.ndarray,
+    features: np.ndarray,
+    used: np.ndarray,
+    seeds: np.ndarray,
+) -> Callable[[np.ndarray], tuple[np.ndarray, float, np.ndarray]]:
+    """``posed_at(features) -> (poses, joint energy, per-frame energies)`` for :func:`height_profile`:
+    the ``held`` poses (fitted on the body of ``features``) with the hips moved by the change of the
+    rest hips' height, then the ``used`` frames refitted, frame k with the generator ``seeds[k]``."""
+    hips = energy.shape.make(features).skeleton.rest_positions[0, 2]
+
+    def posed_at(f: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
+        body = energy.shape.make(f)
+        poses = held.copy()
+        poses[:, energy.tz] -= body.skeleton.rest_positions[0, 2] - hips
+        for k in np.flatnonzero(used):
+            poses[k] = refine_pose(int(k), body, poses[k], np.random.default_rng(seeds[k]))[0]
+        energy.poses = poses
+        e = float(energy(energy.x0(f)[None])[0])
+        return poses, e, energy.per_frame[0].copy()
+
+    return posed_at
 
 
 def fit_shape(
@@ -343,38 +487,45 @@ def fit_shape(
     features: np.ndarray,
     settings: ShapeFitSettings,
     rng: np.random.Generator,
-    refine_pose: Callable[[int, object, np.ndarray], tuple[np.ndarray, float]] | None = None,
+    refine_pose: Callable[..., tuple[np.ndarray, float]] | None = None,
     on_round: Callable[[int, np.ndarray, np.ndarray, np.ndarray], None] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, list[dict]]:
     """Rounds of: the shape step (CMA-ES on ``energy`` with the poses held, root heights free), then
-    the pose step (``refine_pose(k, body, pose) -> (pose, energy)`` for every frame k) on the new
-    body and on the bodies ``settings.probe`` metres shorter and taller; the lowest joint energy wins.
+    the height profile (:func:`height_profile`: ``refine_pose(k, body, pose, rng) -> (pose, energy)``
+    for every frame k at each height tried); the height of least joint energy wins, and the profile's
+    step halves every round.
 
-    Why the probes: the poses fitted on the start body make up for its height (a short body reaches
-    the outline with straighter legs and a tilted pelvis), so with the poses held the shape step
-    keeps that height, and refitting the poses to the same body keeps the poses. On the raster walk
-    (1.80 m, start 1.746 m) three rounds of both stayed at 1.76 m (joint XOR 0.088), while the poses
-    refitted to a 1.80 m body reached 0.072. A probe's poses start with the hips where they were
-    (the root height moved by the change of the rest hips' height).
+    Frames whose pose fits several times worse than the others' (:func:`robust_frames`, after the
+    pose fits and after every round) are left out of the shape step and of the profile: their
+    weight in ``energy`` is 0 and their poses are refitted on the final body only.
 
     Returns the features, the (K, D) poses and one record per round: the joint energy after the shape
-    step and after the pose step, the probes, the per-frame energies, the features and the
-    evaluations of the shape step. ``on_round(round, features, poses, per_frame_energies)`` is
-    called after every round.
+    step and after the profile, the profile's heights and energies, the per-frame energies, the
+    frames left out, the features and the evaluations of the shape step. ``on_round(round, features,
+    poses, per_frame_energies)`` is called after every round.
     """
     shape = energy.shape
     features = np.clip(np.asarray(features, dtype=np.float64), shape.lower, shape.upper)
     span = shape.upper - shape.lower
     h = shape.names.index("height") if "height" in shape.names else None
-    probe = settings.probe if (refine_pose is not None and h is not None) else 0.0
+    step = settings.probe if (refine_pose is not None and h is not None) else 0.0
     records: list[dict] = []
+    k_all = energy.n_frames
+    energy(energy.x0(features)[None])
+    used = robust_frames(energy.per_frame[0])
     for r in range(settings.rounds):
+        energy.weights = used.astype(np.float64)
+        left_out = [k for k in range(k_all) if not used[k]]
+        if left_out:
+            per = energy.per_frame[0]
+            log.info("shape round %d: frames %s left out (energy %s, median %.4f)", r + 1, left_out,
+                     np.round(per[left_out], 4), float(np.median(per)))  # fmt: skip
         x0 = energy.x0(features)
         tz0 = energy.poses[:, energy.tz]
         lo = np.concatenate([shape.lower, tz0 - settings.tz_range])
         hi = np.concatenate([shape.upper, tz0 + settings.tz_range])
-        step = settings.sigma if r == 0 else settings.sigma / 3.0
-        sigma = np.concatenate([step * span, np.full(energy.n_frames, settings.sigma_tz)])
+        sigma_f = settings.sigma if r == 0 else settings.sigma / 3.0
+        sigma = np.concatenate([sigma_f * span, np.full(k_all, settings.sigma_tz)])
         e0 = float(energy(x0[None])[0])
         res = CMAES().run(energy, x0, sigma**2, budget=settings.evals, bounds=Bounds(lo, hi), rng=rng)
         if res.energy < e0:
@@ -382,41 +533,39 @@ def fit_shape(
             energy.poses = energy.posed(res.x)
         e_shape = float(energy(energy.x0(features)[None])[0])
         per_shape = energy.per_frame[0].copy()
-        candidates = [features]
-        if probe > 0:
-            for sign in (-1.0, 1.0):
-                f = features.copy()
-                f[h] = np.clip(f[h] + sign * probe, shape.lower[h], shape.upper[h])
-                if abs(f[h] - features[h]) > 1e-6:
-                    candidates.append(f)
         held = energy.poses.copy()
-        hips = shape.make(features).skeleton.rest_positions[0, 2]
-        tried = []
-        for f in candidates:
-            body = shape.make(f)
-            poses = held.copy()
-            poses[:, energy.tz] -= body.skeleton.rest_positions[0, 2] - hips
-            if refine_pose is not None:
-                poses = np.stack([refine_pose(k, body, poses[k])[0] for k in range(energy.n_frames)])
+        profile_rec: list[dict] = []
+        if step > 0:
+            seeds = rng.integers(0, 2**63, size=k_all)  # common random numbers along the profile
+            posed_at = _poser(energy, refine_pose, held, features, used, seeds)
+            prof = height_profile(energy, features, step, settings.points, posed_at)
+            features = features.copy()
+            features[h] = prof.heights[prof.best]
+            energy.poses = prof.poses[prof.best]
+            profile_rec = [{"height": float(a), "energy": float(b)} for a, b in
+                           zip(prof.heights, prof.energies, strict=True)]  # fmt: skip
+            log.info("shape round %d: height profile %s -> %.3f m (parabola %s)", r + 1,
+                     ", ".join(f"{p['height']:.3f} m: {p['energy']:.4f}" for p in profile_rec), features[h],
+                     "-" if prof.vertex is None else f"{prof.vertex:.3f} m")  # fmt: skip
+            step /= 2.0
+        last = r == settings.rounds - 1
+        if last and left_out and refine_pose is not None:
+            # the frames left out get their poses on the final body (they take no part in the shape)
+            body = shape.make(features)
+            poses = energy.poses.copy()
+            for k in left_out:
+                poses[k] = refine_pose(k, body, poses[k], rng)[0]
             energy.poses = poses
-            e = float(energy(energy.x0(f)[None])[0])
-            tried.append((e, f, poses, energy.per_frame[0].copy()))
-        best = min(range(len(tried)), key=lambda i: tried[i][0])
-        e_pose, features, poses, per_frame = tried[best]
-        energy.poses = poses
-        probes = [{"height": float(c[1][h]), "energy": c[0]} for c in tried[1:]] if probe > 0 else []
-        if probe > 0:
-            log.info("shape round %d: height probes %s -> %.3f m", r + 1,
-                     ", ".join(f"{c[1][h]:.3f} m: {c[0]:.4f}" for c in tried), features[h])  # fmt: skip
-            # the middle won: look closer next round; an end won: the height may be farther still
-            probe = probe / 2.0 if best == 0 else min(2.0 * probe, 4.0 * settings.probe, MAX_PROBE)
+        e_pose = float(energy(energy.x0(features)[None])[0])
+        per_frame = energy.per_frame[0].copy()
         records.append(
             {
                 "round": r + 1,
                 "energy_before": e0,
                 "energy_shape": e_shape,
                 "energy": e_pose,
-                "probes": probes,
+                "profile": profile_rec,
+                "left_out": left_out,
                 "per_frame_shape": [float(e) for e in per_shape],
                 "per_frame": [float(e) for e in per_frame],
                 "features": dict(zip(shape.names, map(float, features), strict=True)),
@@ -426,5 +575,7 @@ def fit_shape(
         log.info("shape round %d: joint energy %.4f -> %.4f (shape) -> %.4f (poses)", r + 1, e0, e_shape,
                  e_pose)  # fmt: skip
         if on_round is not None:
-            on_round(r + 1, features, poses.copy(), per_frame)
+            on_round(r + 1, features, energy.poses.copy(), per_frame)
+        used = robust_frames(per_frame)
+    energy.weights = np.ones(k_all)
     return features, energy.poses.copy(), records
