@@ -234,7 +234,7 @@ def test_fit_shape_finds_the_height_the_held_poses_keep(walk):
     shape, energy = _walk_energy(walk, frames)
     calls = []
 
-    def keep(k, body, pose, rng):
+    def keep(k, body, pose, rng, local=True):
         calls.append(k)
         return pose, 0.0
 
@@ -261,7 +261,7 @@ def test_fit_shape_leaves_a_missed_pose_out(walk):
     shape, energy = _walk_energy(walk, frames, bad)
     seen = []
 
-    def keep(k, body, pose, rng):
+    def keep(k, body, pose, rng, local=True):
         seen.append(k)
         return pose, 0.0
 
@@ -269,7 +269,7 @@ def test_fit_shape_leaves_a_missed_pose_out(walk):
     features, out, records = fit_shape(energy, np.array([1.75]), settings, np.random.default_rng(0), keep)
     assert records[0]["left_out"] == [1] and records[1]["left_out"] == [1]
     assert records[0]["per_frame"][1] > 2 * np.median(records[0]["per_frame"])
-    assert seen.count(1) == 1  # refitted once, on the final body
+    assert seen.count(1) == 2  # searched wide before round 2 and on the final body, never in the profile
     assert abs(features[0] - TALL) < 0.01, records
     np.testing.assert_array_equal(energy.weights, 1.0)  # restored
 

@@ -660,9 +660,10 @@ def initialise(
             shape_dir.mkdir(parents=True, exist_ok=True)
 
         def refine(
-            k: int, new_body: Body, p: np.ndarray, gen: np.random.Generator
+            k: int, new_body: Body, p: np.ndarray, gen: np.random.Generator, local: bool = True
         ) -> tuple[np.ndarray, float]:
-            """Frame k's pose refitted on ``new_body`` from ``p`` (the stage-5 CMA-ES, small steps)."""
+            """Frame k's pose refitted on ``new_body`` from ``p`` by the stage-5 CMA-ES: in small ranges
+            (``local``, the height profile) or with stage 5's wide step and budget."""
             fp = fits[k]
             limits = load_joint_limits(new_body.skeleton)
             scene = Scene(
@@ -674,10 +675,15 @@ def initialise(
             lik.set_layer(config.layers - 1)
             if config.shape_pose_evals == 0:
                 return p, float(lik(p[None])[0])
+            bounds = Bounds(limits.lower, limits.upper)
+            if not local:
+                return whole_pose(lik, p, bounds, new_body.skeleton, evals=config.refine_evals,
+                                  restarts=1, sigma=config.refine_sigma, popsize=config.refine_popsize,
+                                  rng=gen)  # fmt: skip
             # the pose adjusted in small ranges with the shape (thesis 4.4.2)
             return whole_pose(
-                lik, p, Bounds(limits.lower, limits.upper), new_body.skeleton, evals=config.shape_pose_evals,
-                restarts=1, sigma=config.shape_pose_sigma, popsize=config.refine_popsize, rng=gen,
+                lik, p, bounds, new_body.skeleton, evals=config.shape_pose_evals, restarts=1,
+                sigma=config.shape_pose_sigma, popsize=config.refine_popsize, rng=gen,
                 sigma_root=0.1 * config.shape_pose_sigma,
             )  # fmt: skip
 

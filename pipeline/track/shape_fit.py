@@ -491,9 +491,10 @@ def fit_shape(
     on_round: Callable[[int, np.ndarray, np.ndarray, np.ndarray], None] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, list[dict]]:
     """Rounds of: the shape step (CMA-ES on ``energy`` with the poses held, root heights free), then
-    the height profile (:func:`height_profile`: ``refine_pose(k, body, pose, rng) -> (pose, energy)``
-    for every frame k at each height tried); the height of least joint energy wins, and the profile's
-    step halves every round.
+    the height profile (:func:`height_profile`: ``refine_pose(k, body, pose, rng, local=True) ->
+    (pose, energy)`` for every frame k at each height tried, a search in small ranges); the height of
+    least joint energy wins, and the profile's step halves every round. Every round after the first
+    starts with every frame's pose searched wide (``local=False``) on the last round's body.
 
     Frames whose pose fits several times worse than the others' (:func:`robust_frames`, after the
     pose fits and after every round) are left out of the shape step and of the profile: their
@@ -514,6 +515,15 @@ def fit_shape(
     energy(energy.x0(features)[None])
     used = robust_frames(energy.per_frame[0])
     for r in range(settings.rounds):
+        if r > 0 and refine_pose is not None:
+            # every frame's pose searched wide again on the body of the last round: the poses were
+            # fitted on the start body, which may be 10 cm off, and a small range keeps them there
+            body = shape.make(features)
+            energy.poses = np.stack(
+                [refine_pose(k, body, energy.poses[k], rng, local=False)[0] for k in range(k_all)]
+            )
+            energy(energy.x0(features)[None])
+            used = robust_frames(energy.per_frame[0])
         energy.weights = used.astype(np.float64)
         left_out = [k for k in range(k_all) if not used[k]]
         if left_out:
@@ -554,7 +564,7 @@ def fit_shape(
             body = shape.make(features)
             poses = energy.poses.copy()
             for k in left_out:
-                poses[k] = refine_pose(k, body, poses[k], rng)[0]
+                poses[k] = refine_pose(k, body, poses[k], rng, local=False)[0]
             energy.poses = poses
         e_pose = float(energy(energy.x0(features)[None])[0])
         per_frame = energy.per_frame[0].copy()
