@@ -21,7 +21,9 @@ CMA-Annealing (Alg. 9) in the hierarchy of fig. 4.18:
    step (CMA-ES on the mean of their XOR energies, the poses held, the root heights free) and a
    height profile (heights ``shape_probe`` apart, halved every round, every frame's whole pose
    refitted in small ranges by stage 5's CMA-ES at each; the minimum of a parabola through them).
-   Frames whose pose fits twice as badly as the median frame's are left out of the shape. The
+   Before it, every shape frame's pose is tried against its front / back twin (turned 180
+   degrees, left and right swapped, refined by stage 5: :func:`turned_pose`), the lower XOR kept;
+   frames whose pose still fits twice as badly as the median frame's are left out of the shape. The
    thesis fits the shape on the one frame (fig. 4.19, columns 5-6) with the pose in small ranges:
    there a bent knee reads as a short leg, and a budget of 144 bodies moved the height 2 mm.
 
@@ -549,6 +551,51 @@ def fit_pose(
     return FramePose(frame, pose, stages[-1][1], obs, stages, landmarks, seeded is not None)
 
 
+def turned_pose(pose: np.ndarray, skeleton) -> np.ndarray:
+    """``pose`` turned 180 degrees about the vertical with its left and right limbs swapped (the
+    abductions, rotations and the neck's side bend and turn mirrored): the start of the other
+    front / back hypothesis, whose outline a silhouette barely tells from the first one's."""
+    names = [d.name for d in skeleton.dofs]
+    out = pose.copy()
+    out[names.index("root_yaw")] += np.pi
+    for i, n in enumerate(names):
+        if n.startswith("l_"):
+            j = names.index("r_" + n[2:])
+            sign = -1.0 if n.endswith(("abduction", "rotation")) else 1.0
+            out[i], out[j] = sign * pose[j], sign * pose[i]
+    for n in ("neck_lateral_bend", "neck_rotation"):
+        out[names.index(n)] = -pose[names.index(n)]
+    return out
+
+
+def _turned_around(
+    fp: FramePose, body: Body, cams, config: InitConfig, rng: np.random.Generator
+) -> FramePose:
+    """A shape frame's pose against its front / back twin (:func:`turned_pose`, refined by stage 5's
+    CMA-ES): the lower XOR wins.
+
+    The heading stage keeps the better of two opposite headings, but on the limbs' rest pose; a
+    frame whose heading came out reversed has its knees and elbows bent the wrong way, fits at
+    several times the XOR of the others (armup_C frames 0 and 9, crouch_F frame 12, jumps_B frame
+    51: 0.24-0.34 against 0.05-0.11 for the true pose), and the body fitted to it grows and shrinks
+    to cover them (benchmarks/init/README.md)."""
+    sk = body.skeleton
+    limits = load_joint_limits(sk)
+    bounds = Bounds(limits.lower, limits.upper)
+    scene = Scene(body.pose_vertices, cams, body.mesh.faces, cull_backfaces=body.mesh.is_closed)
+    lik = make_likelihood(config.fit_energy, fp.obs, scene)
+    lik.set_layer(config.layers - 1)
+    start = np.clip(turned_pose(fp.pose, sk), bounds.lower, bounds.upper)
+    pose, e = whole_pose(lik, start, bounds, sk, evals=config.refine_evals, restarts=1,
+                         sigma=config.refine_sigma, popsize=config.refine_popsize, rng=rng)  # fmt: skip
+    e_now = float(lik(fp.pose[None])[0])
+    log.info("init: frame %d: XOR %.4f, turned around %.4f%s", fp.frame, e_now, e,
+             " (kept)" if e < e_now else "")  # fmt: skip
+    if e >= e_now:
+        return fp
+    return replace(fp, pose=pose, energy=float(e), stages=[*fp.stages, ("turned_around", float(e), pose)])
+
+
 def pose_stage_names(config: InitConfig) -> list[str]:
     """Names of the stages :func:`fit_pose` reports, in order."""
     names = ["torso_translation", "torso_rotation", "neck", "l_shoulder", "r_shoulder", "l_hip", "r_hip",
@@ -640,8 +687,13 @@ def initialise(
 
         # the fitted frame gets the whole-pose stage's restarts; the others one run (the shape
         # rounds refine every frame's pose again)
-        fits.append(fit_pose(observer, f, body, config, rng, obs=obs_f, keypoints=keypoints, height=start_h,
-                             refine_restarts=None if i == 0 else 1, on_stage=on_stage))  # fmt: skip
+        fp = fit_pose(observer, f, body, config, rng, obs=obs_f, keypoints=keypoints, height=start_h,
+                      refine_restarts=None if i == 0 else 1, on_stage=on_stage)  # fmt: skip
+        if config.fit_shape and config.refine_evals > 0 and not fp.seeded:
+            fp = _turned_around(fp, body, cams, config, rng)
+            if i == 0 and fp.stages[-1][0] == "turned_around":
+                record("turned_around", fp.energy, fp.pose, obs_f)
+        fits.append(fp)
     poses = np.stack([fp.pose for fp in fits])
     shape_record = None
     if config.fit_shape:
