@@ -552,18 +552,20 @@ def fit_pose(
 
 
 def turned_pose(pose: np.ndarray, skeleton) -> np.ndarray:
-    """``pose`` turned 180 degrees about the vertical with its left and right limbs swapped (the
-    abductions, rotations and the neck's side bend and turn mirrored): the start of the other
-    front / back hypothesis, whose outline a silhouette barely tells from the first one's."""
+    """``pose`` turned 180 degrees about the vertical, mirrored left to right: the left and right limbs'
+    angles swapped (their conventions are anatomical, the same sign on both sides), the torso's roll
+    and the neck's side bend and turn negated. For an upright torso (pitch 0) its joints are the
+    original's mirrored in the body's frontal plane, left and right names swapped
+    (tests/test_init_shape.py; with the torso pitched they are not, and stage 5 has more to do): the
+    other front / back hypothesis, whose outline a silhouette barely tells from the first one's."""
     names = [d.name for d in skeleton.dofs]
     out = pose.copy()
     out[names.index("root_yaw")] += np.pi
     for i, n in enumerate(names):
         if n.startswith("l_"):
             j = names.index("r_" + n[2:])
-            sign = -1.0 if n.endswith(("abduction", "rotation")) else 1.0
-            out[i], out[j] = sign * pose[j], sign * pose[i]
-    for n in ("neck_lateral_bend", "neck_rotation"):
+            out[i], out[j] = pose[j], pose[i]
+    for n in ("root_roll", "neck_lateral_bend", "neck_rotation"):
         out[names.index(n)] = -pose[names.index(n)]
     return out
 
