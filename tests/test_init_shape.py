@@ -274,6 +274,30 @@ def test_fit_shape_leaves_a_missed_pose_out(walk):
     np.testing.assert_array_equal(energy.weights, 1.0)  # restored
 
 
+def test_turned_pose_is_the_frontal_mirror_with_left_and_right_swapped():
+    from pipeline.body.kinematics import joint_positions
+    from pipeline.body.limits import load_joint_limits
+    from pipeline.track.init import facing, turned_pose
+
+    sk = capsule_subject(height=TALL).skeleton
+    limits = load_joint_limits(sk)
+    names = list(sk.joint_names)
+    swap = [names.index(n.replace("Left", "#").replace("Right", "Left").replace("#", "Right")) for n in names]
+    rng = np.random.default_rng(5)
+    for _ in range(5):
+        pose = rng.uniform(limits.lower, limits.upper)
+        pose[sk.dof_index("root_pitch")] = 0.0  # upright (the mirror is exact then)
+        turned = turned_pose(pose, sk)
+        a, b = joint_positions(np.stack([pose, turned]), sk)
+        hips, front = a[names.index("Hips")], facing(pose, sk)
+        mirrored = a - 2.0 * ((a - hips) @ front)[:, None] * front
+        np.testing.assert_allclose(b[swap], mirrored, atol=1e-9)
+        assert float(facing(turned, sk) @ front) == pytest.approx(-1.0)  # it faces the other way
+        back = turned_pose(turned, sk)
+        back[sk.dof_index("root_yaw")] -= 2.0 * np.pi
+        np.testing.assert_allclose(back, pose, atol=1e-12)  # twice turned is the pose
+
+
 def test_fast_makehuman_bodies_match_make_subject(small_shape_space, mocap_assets):
     from conftest import SMALL_GRID
 
