@@ -405,7 +405,8 @@ def height_profile(
     ``points`` heights ``step`` apart centred on the current one; while the lowest is at an end
     (and the shape space's bound is not), the stencil moves there (up to ``max_shift`` from the
     start). The height is then the minimum of the least-squares parabola through the ``points``
-    heights around the lowest, refitted there, kept if its energy is not above the lowest sample's.
+    heights around the lowest (the lowest sample where it has no minimum among them), the poses
+    refitted there.
 
     Why a profile: the poses fitted on a body make up for its height (a short body reaches the
     outline with straighter legs and a tilted pelvis), so with the poses held the shape step keeps
@@ -449,10 +450,11 @@ def height_profile(
     v = parabola_minimum(xs, ys)
     prof.best = best
     if v is not None:
+        # the vertex, whatever its own energy: the held poses were fitted (searched wide) on the
+        # centre's body and only adjusted in small ranges elsewhere, so single samples favour the
+        # centre (armup_C, round 2: centre 1.485 m at 0.1440, the vertex 1.497 m at 0.1459; true 1.500)
         prof.vertex = v
-        i = at(v)
-        if prof.energies[i] <= prof.energies[best]:
-            prof.best = i
+        prof.best = at(v)
     return prof
 
 
