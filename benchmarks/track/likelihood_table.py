@@ -56,6 +56,12 @@ def load(paths: list[str], work: Path | None = None) -> dict[str, dict]:
     for p in paths:
         recs = from_log(Path(p), work) if p.endswith(".log") else json.loads(Path(p).read_text())["configs"]
         for rec in recs:
+            if rec["config"] in configs:  # one configuration run as several processes: sessions joined
+                prev = configs[rec["config"]]
+                seen = {q["session"] for q in prev["per_session"]}
+                rows = prev["per_session"] + [r for r in rec["per_session"] if r["session"] not in seen]
+                rec = {**prev, "per_session": rows}
+                rec["s_per_frame"] = float(np.mean([r["s_per_frame"] for r in rows if "s_per_frame" in r]))
             configs[rec["config"]] = rec
     return configs
 
