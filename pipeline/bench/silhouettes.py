@@ -80,11 +80,6 @@ def _coverage(session, cam: int, frame: int, size: tuple[int, int]) -> np.ndarra
     return cv2.resize((grey > 127).astype(np.float32), size, interpolation=cv2.INTER_AREA)
 
 
-def _truth(session, cam: int, frame: int, size: tuple[int, int]) -> np.ndarray:
-    """The true mask at ``size``: area-averaged, more than half covered."""
-    return _coverage(session, cam, frame, size) > 0.5
-
-
 def iou(mask: np.ndarray, coverage: np.ndarray) -> tuple[float, float]:
     """IoU of ``mask`` with the true mask of ``coverage`` (> 1/2 covered), strict and fair.
 
