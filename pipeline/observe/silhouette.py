@@ -233,7 +233,7 @@ def _window_sum(x: np.ndarray, size: int) -> np.ndarray:
 
 
 def texture_kept(image_l: np.ndarray, background_l: np.ndarray, window: int, noise: float = 0.0,
-                 changed: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                 changed: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """How much of the plate's texture a frame keeps, per pixel, and the plate's gradient energy.
 
     The frame's lightness gradients ``gI`` are regressed on the plate's ``gB`` over a window:
@@ -257,15 +257,9 @@ def texture_kept(image_l: np.ndarray, background_l: np.ndarray, window: int, noi
     energy : (H, W) float32 mean ``|gB|^2`` over the window's pixels that enter the regression
         (Sobel units): the plate's texture the test can see (none beside a shadow's outline where
         the texture lies outside the shadow; the floor test decides there).
+    inlier : (H, W) bool, the pixels that entered the sums (changed, not an edge that is not the
+        plate's): the pixels :func:`penumbra_explains` fits its models to.
     """
-    beta, energy, _ = _texture_regression(image_l, background_l, window, noise, changed)
-    return beta, energy
-
-
-def _texture_regression(image_l: np.ndarray, background_l: np.ndarray, window: int, noise: float,
-                        changed: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`texture_kept`, and the (H, W) bool pixels that entered its sums (changed, not an edge
-    that is not the plate's)."""
     gi = [cv2.Sobel(image_l, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(image_l, cv2.CV_32F, 0, 1, ksize=3)]
     gb = [cv2.Sobel(background_l, cv2.CV_32F, 1, 0, ksize=3),
           cv2.Sobel(background_l, cv2.CV_32F, 0, 1, ksize=3)]
@@ -405,8 +399,7 @@ def classify(image_lab: np.ndarray, background_lab: np.ndarray, config: Backgrou
             & (dl >= -config.shadow_lightness) & (dl <= config.highlight_lightness)
             & (chroma <= max(config.chroma_tolerance, 2.0 * noise))
         )  # fmt: skip
-        beta, energy, inlier = _texture_regression(il[..., 0], bl[..., 0], config.texture_window, noise,
-                                                   changed)
+        beta, energy, inlier = texture_kept(il[..., 0], bl[..., 0], config.texture_window, noise, changed)
         # a 3x3 Sobel pair on white noise of std s has E|g|^2 = 24 s^2 (its taps' squares sum to 12)
         textured = energy > (config.texture_snr**2) * 24.0 * noise**2
         if config.texture_model == "penumbra":
