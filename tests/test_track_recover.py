@@ -12,7 +12,7 @@ from pipeline.optimise import SequentialOptimiser
 from pipeline.synth.cameras import RingRig
 from pipeline.synth.session import SynthConfig, make_session
 from pipeline.track.run import open_session
-from pipeline.track.tracker import TrackConfig, Tracker, drifting
+from pipeline.track.tracker import DriftWatch, TrackConfig, Tracker
 
 SMALL = TrackConfig(particles=40, layers=5, long_side=200, seed=1, silhouettes="background")
 
@@ -38,10 +38,43 @@ def _tracker_and_search(setup, config):
     return tracker, seq, truth
 
 
+def _watch(energies, recovered=None):
+    return DriftWatch.replay(1.3, energies, recovered or [False] * len(energies))
+
+
 def test_drifting_needs_two_frames_and_the_ratio():
-    assert not drifting(10.0, [1.0], 1.3)  # one frame is no median
-    assert drifting(1.4, [1.0, 1.0, 5.0], 1.3)  # the median, not the mean
-    assert not drifting(1.2, [1.0, 0.9, 1.1], 1.3)
+    assert not _watch([1.0]).drifting(10.0)  # one frame is no median
+    assert _watch([1.0, 1.0, 5.0], [False, False, True]).drifting(1.4)  # the median, not the mean
+    assert not _watch([1.0, 0.9, 1.1]).drifting(1.2)
+
+
+def test_a_search_in_vain_raises_the_level_until_the_rise_is_over():
+    # frame 3 drifts (1.5 > 1.3 x 1.0) and its search finds nothing better: 1.5 is what the pose scores
+    watch = _watch([1.0, 1.0, 1.0, 1.5])
+    assert watch.level() == 1.5
+    assert not watch.drifting(1.6)  # the same rise is not searched again ...
+    assert watch.drifting(1.3 * 1.5 + 0.01)  # ... unless it rises by the ratio once more
+    watch.add(1.2, False)  # still above the median: the level stays
+    assert watch.level() == 1.5
+    watch.add(1.0, False)  # back at the median: the rise is over
+    assert watch.level() == 1.0 and watch.drifting(1.4)
+
+
+def test_a_kept_search_does_not_raise_the_level():
+    # frame 3's search found a better pose (its energy is the one after the search)
+    assert _watch([1.0, 1.0, 1.0, 1.45], [False, False, False, True]).level() == 1.0
+    assert _watch([1.0, 1.0, 1.0, 1.45], [False, False, False, False]).level() == 1.45
+
+
+def test_the_watch_built_frame_by_frame_is_the_replayed_one():
+    rng = np.random.default_rng(0)
+    energies = list(1.0 + 0.6 * rng.random(40))
+    recovered = list(rng.random(40) < 0.2)
+    watch = DriftWatch(1.3)
+    for k, (e, r) in enumerate(zip(energies, recovered, strict=True)):
+        assert watch == _watch(energies[:k], recovered[:k])  # a resumed run rebuilds the same watch
+        watch.add(e, r)
+    assert watch.floor is not None or any(_watch(energies[:k], recovered[:k]).floor for k in range(40))
 
 
 def test_a_heading_turned_by_45_degrees_is_found_again(setup):

@@ -30,7 +30,8 @@ The root translation never leaves the box that at least two cameras see at pelvi
 
 Without landmarks a frame that drifts off the performer is **searched again from turned headings**
 (``recover``, issue 16 item 4): when its final-layer energy exceeds ``recover_energy`` times the
-median energy of the frames this pass tracked before it, the frame's search (the same optimiser and
+median energy of the frames this pass tracked before it (raised to the energy of a frame searched
+again in vain while the rise lasts: :class:`DriftWatch`), the frame's search (the same optimiser and
 budget, a fresh start from ``P_0``) is run again from the estimate turned about the vertical by each
 of ``recover_headings``, and the lowest final-layer energy wins (the old estimate included, so a
 recovery never raises the frame's energy). This is the recursive filter's prediction step given
@@ -168,7 +169,8 @@ class TrackConfig:
     recover : search a drifting frame again from turned headings (module docstring); used where the
         landmark re-initialisation is not (no landmarks, or ``reinit`` off).
     recover_energy : a frame drifts when its energy exceeds this many times the median energy of the
-        frames this pass tracked before it (at least two of them).
+        frames this pass tracked before it (at least two of them), or of the last frame searched again
+        in vain while the energy stays above that median (:class:`DriftWatch`).
     recover_headings : radians; the turns about the vertical the frame is searched again from.
     """
 
@@ -552,6 +554,7 @@ class Tracker:
                 self.model_colours = colours
             log.info("resuming after frame %d (%d done)", record.frames[-1], len(record.frames))
         done = set(record.frames)
+        watch: DriftWatch | None = None
         for i, f in enumerate(order):
             if f in done:
                 continue
@@ -586,15 +589,21 @@ class Tracker:
                     log.info("frame %d: track lost; re-initialised from the landmarks (E=%.3g)", f, e_final)
             recovered, extra_evals = False, 0
             seeded = self.keypoints is not None and self.config.reinit  # the landmarks re-initialise
-            if (self.config.recover and not seeded
-                    and drifting(e_final, history, self.config.recover_energy)):
+            if watch is None or i == split or len(watch.energies) != len(past):
+                watch = DriftWatch.replay(self.config.recover_energy, history,
+                                          [record.recovered[k] for k in past])  # fmt: skip
+            if self.config.recover and not seeded and watch.drifting(e_final):
+                level = watch.level()
                 again, extra_evals = self._recover(seq, f, est, e_final, lik)
                 if again is not None:
-                    log.info("frame %d: energy %.3g, %.2fx the pass's median; found again from a turned "
-                             "heading (E=%.3g)", f, e_final, e_final / np.median(history),
-                             again[1])  # fmt: skip
+                    log.info("frame %d: energy %.3g, %.2fx the pass's level; found again from a turned "
+                             "heading (E=%.3g)", f, e_final, e_final / level, again[1])  # fmt: skip
                     est, e_final, res = again
                     recovered = True
+                else:
+                    log.info("frame %d: energy %.3g, %.2fx the pass's level; no turned heading does better",
+                             f, e_final, e_final / level)  # fmt: skip
+            watch.add(e_final, recovered)
             record.frames.append(f)
             record.poses.append(est)
             record.best.append(res.x.copy())
@@ -670,9 +679,53 @@ class Tracker:
         return record, state_of("state_"), anchor_state, z.get("model_colours")
 
 
-def drifting(energy: float, history: Sequence[float], ratio: float) -> bool:
-    """Whether a frame's energy is ``ratio`` times the median of this pass's earlier frames (two at least)."""
-    return len(history) >= 2 and energy > ratio * float(np.median(history))
+@dataclass
+class DriftWatch:
+    """Which frames of a tracking pass drift (``TrackConfig.recover``; module docstring).
+
+    A frame drifts when its energy exceeds ``ratio`` times the pass's level: the median energy of the
+    pass's earlier frames (two at least), raised to the energy of the last frame searched again in vain,
+    until a frame's energy falls back to the median. A search that finds nothing better says that the
+    tracked pose is the best the search can find at that energy: the performer's pose is one the body
+    model fits less well (in the air, arms over the head), not a lost track. Without the raised level
+    every frame of such a stretch is searched again: on the 60-frame Cycles jumps 8 and 17 frames, 1 of
+    them kept, for 1.53x and 2.13x the evaluations per frame (benchmarks/track/README.md). The level is
+    a function of the pass's energies and of which frames a search changed, so a resumed run rebuilds it
+    from the checkpoint's record (:meth:`replay`) and gives the same result.
+    """
+
+    ratio: float
+    energies: list[float] = field(default_factory=list)
+    floor: float | None = None
+
+    @classmethod
+    def replay(cls, ratio: float, energies: Sequence[float], recovered: Sequence[bool]) -> DriftWatch:
+        """The watch after the pass's frames with these energies (after any search) and recoveries."""
+        watch = cls(ratio)
+        for e, r in zip(energies, recovered, strict=True):
+            watch.add(float(e), bool(r))
+        return watch
+
+    def level(self) -> float | None:
+        """The energy a frame is compared with (None before the pass has two frames)."""
+        if len(self.energies) < 2:
+            return None
+        median = float(np.median(self.energies))
+        return median if self.floor is None else max(median, self.floor)
+
+    def drifting(self, energy: float) -> bool:
+        level = self.level()
+        return level is not None and energy > self.ratio * level
+
+    def add(self, energy: float, recovered: bool) -> None:
+        """Record a tracked frame: its final energy, and whether a search from turned headings was kept.
+        A frame that drifts but was not changed by a search was searched in vain (the tracker searches
+        every drifting frame)."""
+        if self.drifting(energy) and not recovered:
+            self.floor = energy
+        elif self.floor is not None and self.energies and energy <= float(np.median(self.energies)):
+            self.floor = None  # the rise is over
+        self.energies.append(energy)
 
 
 def tracking_order(frames: Sequence[int], anchor: int | None) -> tuple[list[int], int]:
@@ -708,7 +761,7 @@ __all__ = [
     "TrackConfig",
     "TrackRecord",
     "Tracker",
-    "drifting",
+    "DriftWatch",
     "joint_perturbation",
     "parse_likelihoods",
     "tracking_order",
