@@ -103,6 +103,28 @@ def test_selection_picks_the_clean_frame_on_the_ground(session):
     assert choice.refit == {"energy": rows[2]["energy"], "kept": False}
 
 
+def test_frames_posed_in_full_are_candidates_as_they_are(session):
+    truth = np.load(session / "gt" / "poses.npz")["poses"]
+    body = load_body(session / "gt" / "subject")
+    observer = Observer(open_session(session), ObservationConfig(long_side=200))
+    fits = []
+
+    def fit(frame, cfg):  # a cheap fit that gets the pose wrong: the hips 20 cm off
+        fits.append(frame)
+        wrong = truth[frame].copy()
+        wrong[0] += 0.2
+        return wrong
+
+    init = InitConfig(refine_evals=500)
+    # frame 2 is not among the spread frames, but the shape fit posed it in full: it is a candidate
+    choice = select_anchor(observer, body, 0, truth[0], AnchorConfig(candidates=3), fit, init, [0, 1, 3],
+                           known={2: truth[2]})  # fmt: skip
+    assert [c["frame"] for c in choice.candidates] == [0, 1, 2, 3]
+    assert fits == [1, 3]  # no cheap fit of a frame posed in full
+    assert choice.frame == 2 and choice.refit is None  # and no second fit of it
+    np.testing.assert_array_equal(choice.pose, truth[2])
+
+
 def test_init_writes_the_anchor_and_track_goes_both_ways_from_it(session, tmp_path):
     subject = tmp_path / "subject"
     config = InitConfig(particles=8, layers=2, refine_evals=120, refine_restarts=1, fit_shape=False,

@@ -7,7 +7,13 @@ carries the loss to the end. With ``--anchor auto`` the init then
 1. fits the pose alone (the body just fitted, held fixed) on ``candidates`` frames spread evenly over
    the take, by the init's own pose stages (:func:`pipeline.track.init.initialise`, stages 1-5, seeded
    from the landmarks where ``SESSION/keypoints/`` exist) at a sixth of their budget
-   (:meth:`AnchorConfig.candidate_config`); the fitted frame keeps its full fit;
+   (:meth:`AnchorConfig.candidate_config`); the frames the init already posed at its full budget on the
+   final body (the fitted frame and the other shape frames) are candidates with those poses, whether
+   or not they are among the spread frames. A cheap fit of a frame the shape fit posed well can lose
+   to a poor frame: on the widened set's crouch_F (tree 4eb4e84) the cheap fits of shape frames 12 and 29
+   scored 0.44 and 0.29 where their shape-fit poses score 0.15 and 0.10, so frame 0 (0.26, its right
+   leg and arm on the wrong side: 201 mm) was chosen over frame 29 (34 mm), and the take tracked at
+   174 mm;
 2. scores every candidate by the init's whole-pose energy, the silhouette XOR (per view XOR over the
    observed area, the mean over views: comparable between frames; the keypoint term is left out because
    not every frame has landmarks), and measures the height of its lowest foot (metres, the lowest
@@ -16,7 +22,7 @@ carries the loss to the end. With ``--anchor auto`` the init then
    ``ground_tolerance`` of the floor z = 0, or of the take's lowest foot height, read from the
    better-fitting half of the candidates, for a floor that is not at z = 0) and picks the one with the
    lowest energy (:func:`choose_anchor`);
-4. fits the chosen frame again at the init's full pose budget when it is not the fitted frame, and keeps
+4. fits the chosen frame again at the init's full pose budget when its pose is a cheap fit, and keeps
    the better of the two fits.
 
 ``SUBJECT/subject.json`` then holds ``anchor_frame`` with ``initial_pose`` (the anchor's pose), the frame
@@ -36,7 +42,7 @@ from __future__ import annotations
 
 import logging
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -207,6 +213,7 @@ def select_anchor(
     init_config,
     frames: Sequence[int],
     *,
+    known: Mapping[int, np.ndarray] | None = None,
     progress: Progress | None = None,
 ) -> AnchorChoice:
     """Choose the anchor among ``frames`` (:func:`plan_candidates`; module docstring, steps 1-4).
@@ -219,14 +226,20 @@ def select_anchor(
     config : :class:`AnchorConfig` (``frame`` set: that frame, fitted at the init's pose budget).
     fit : ``fit(frame, init_config)`` -> (D,) pose: the init's pose stages on ``frame`` with ``body``.
     init_config : the init's ``InitConfig`` (its ``fit_energy`` scores the candidates).
+    known : more frames' poses fitted at the init's full budget on ``body`` (the shape frames): each
+        is a candidate as it is (added to ``frames`` when choosing among candidates).
     progress : over the candidates.
     """
     full = replace(init_config, fit_shape=False)
     cheap = full if config.frame is not None else config.candidate_config(init_config)
+    posed = {int(f): np.asarray(p, dtype=np.float64) for f, p in (known or {}).items()}
+    posed[int(fitted_frame)] = np.asarray(fitted_pose, dtype=np.float64)
+    if config.frame is None:
+        frames = sorted({*map(int, frames), *posed})
     poses, energies = [], []
     report(progress, 0, len(frames), f"fitting the pose on {len(frames)} frames")
     for k, f in enumerate(frames):
-        pose = np.asarray(fitted_pose, dtype=np.float64) if f == fitted_frame else fit(f, cheap)
+        pose = posed[f] if f in posed else fit(f, cheap)
         poses.append(pose)
         energies.append(float(pose_energy(observer, body, f, pose, init_config)[0]))
         report(progress, k + 1, len(frames), f"frame {f} E={energies[-1]:.3f}")
@@ -237,7 +250,7 @@ def select_anchor(
     candidates = [{"frame": int(f), "energy": e, "lowest_foot_m": h, "on_ground": bool(g),
                    "pose": [float(x) for x in p]} for f, e, h, g, p in rows]  # fmt: skip
     choice = AnchorChoice(int(frames[best]), poses[best], candidates)
-    if cheap is not full and choice.frame != fitted_frame:
+    if cheap is not full and choice.frame not in posed:
         # a candidate's fit is cheap: fit the chosen frame again at the init's budget, keep the better
         again = fit(choice.frame, full)
         e_again = float(pose_energy(observer, body, choice.frame, again, init_config)[0])

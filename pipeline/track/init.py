@@ -1064,8 +1064,13 @@ def run_init(
             def fit(f: int, cfg: InitConfig) -> np.ndarray:  # the pose stages alone, the body held
                 return initialise(observer, f, FixedShape(result.body), cfg, keypoints=keypoints).pose
 
+            if needle is not None:  # the frames posed at the init's budget on the final body
+                posed = dict(zip(needle.frames, needle.poses, strict=True))
+            else:
+                posed = {int(r["frame"]): np.asarray(r["pose"], dtype=np.float64)
+                         for r in (result.shape_fit or {}).get("per_frame", [])}  # fmt: skip
             choice = select_anchor(observer, result.body, frame, result.pose, anchor, fit, config,
-                                   anchor_frames, progress=anchor_progress)  # fmt: skip
+                                   anchor_frames, known=posed, progress=anchor_progress)  # fmt: skip
             summary["anchor"] = choice.summary()
         write_anchor(out, choice, frame, result.pose, session_path)
         gt = Path(session_path) / "gt" / "subject.json"
