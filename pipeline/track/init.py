@@ -134,6 +134,9 @@ class InitConfig:
         0: no profile; :func:`pipeline.track.shape_fit.height_profile`).
     needle_rounds : ``--body needle``: rounds of needle fit + pose refit on the needle body
         (:func:`fit_needle_body`).
+    limb_starts : stage 5b: starts per upper arm and thigh tried after stage 5 (0: none, the thesis'
+        hierarchy alone): the best of :func:`limb_start_grid` at the first (smoothest) layer, each
+        fitted by CMA-Annealing with the limb's ball joint and hinge free (:func:`limb_restarts`).
     seed : random seed.
     silhouettes : where the observed silhouettes come from (:data:`SILHOUETTE_SOURCES`).
     landmarks : use ``SESSION/keypoints/`` where the session has them (the seed, the keypoint term,
@@ -156,6 +159,7 @@ class InitConfig:
     shape_pose_sigma: float = 0.1
     fit_energy: str = "xor"
     needle_rounds: int = 2
+    limb_starts: int = 2
     seed: int = 0
     silhouettes: str = "auto"
     landmarks: bool = True
@@ -189,6 +193,8 @@ class InitConfig:
             )
         if self.shape_pose_evals < 0:
             raise InputError(f"must be >= 0, got {self.shape_pose_evals}", field="shape_pose_evals")
+        if self.limb_starts < 0:
+            raise InputError(f"must be >= 0, got {self.limb_starts}", field="limb_starts")
         if self.needle_rounds < 0:
             raise InputError(f"must be >= 0, got {self.needle_rounds}", field="needle_rounds")
         if not self.shape_pose_sigma > 0:
@@ -467,11 +473,15 @@ def fit_pose(
         if on_stage is not None:
             on_stage(name, float(e), p)
 
+    def relaxed() -> Likelihood:
+        """The energy of stages 1-4: the relaxed silhouette energy in ``config.layers`` layers."""
+        scene = Scene(body.pose_vertices, cams, body.mesh.faces, cull_backfaces=body.mesh.is_closed)
+        return _with_keypoints(make_likelihood("silhouette", obs, scene, layers=config.layers), obs, scene,
+                               kp_source, frame, full_cams, sk, config.layers)  # fmt: skip
+
     def pose_stage(start: np.ndarray, active: list[int], sigma: np.ndarray) -> tuple[np.ndarray, float]:
         """CMA-Annealing over the ``active`` DOFs of ``start``, the other DOFs held."""
-        scene = Scene(body.pose_vertices, cams, body.mesh.faces, cull_backfaces=body.mesh.is_closed)
-        lik = _with_keypoints(make_likelihood("silhouette", obs, scene, layers=config.layers), obs, scene,
-                              kp_source, frame, full_cams, sk, config.layers)  # fmt: skip
+        lik = relaxed()
         act = np.array(active)
 
         def energy_of(x: np.ndarray) -> np.ndarray:
@@ -537,18 +547,82 @@ def fit_pose(
     for name, p, e in _pick_heading(results, travel, sk):
         pose = p
         done(name, pose, e)
+    scene = Scene(body.pose_vertices, cams, body.mesh.faces, cull_backfaces=body.mesh.is_closed)
+    lik = _with_keypoints(make_likelihood(config.fit_energy, obs, scene), obs, scene, kp_source, frame,
+                          full_cams, sk)  # fmt: skip
+    lik.set_layer(config.layers - 1)
     if config.refine_evals > 0:
-        scene = Scene(body.pose_vertices, cams, body.mesh.faces, cull_backfaces=body.mesh.is_closed)
-        lik = _with_keypoints(make_likelihood(config.fit_energy, obs, scene), obs, scene, kp_source, frame,
-                              full_cams, sk)  # fmt: skip
-        lik.set_layer(config.layers - 1)
         pose, e = whole_pose(
             lik, pose, bounds, sk, evals=config.refine_evals, popsize=config.refine_popsize, rng=rng,
             restarts=config.refine_restarts if refine_restarts is None else refine_restarts,
             sigma=config.refine_sigma,
         )  # fmt: skip
         done("whole_pose", pose, e)
+    if config.limb_starts > 0:
+        limbs = [(g, h) for g, h in zip(groups3[1:], hinges, strict=True)]
+        e = float(lik(pose[None])[0])  # stage 5's energy (stage 4's when there is no stage 5)
+        found = limb_restarts(lik, relaxed(), pose, e, limbs, pose_stage, config.limb_starts, bounds)
+        if found[1] < e:
+            pose, e = found
+            if config.refine_evals > 0:  # a limb moved: the whole pose again from there (one run)
+                polished = whole_pose(lik, pose, bounds, sk, evals=config.refine_evals, restarts=1, rng=rng,
+                                      popsize=config.refine_popsize, sigma=config.refine_sigma)  # fmt: skip
+                pose, e = polished if polished[1] < e else (pose, e)
+            done("limb_starts", pose, e)
     return FramePose(frame, pose, stages[-1][1], obs, stages, landmarks, seeded is not None)
+
+
+def limb_start_grid(rest: np.ndarray, lower: np.ndarray, upper: np.ndarray, cells: int = 3) -> np.ndarray:
+    """Starts for a limb's DOFs (a ball joint and its hinge) spread over their joint limits: every
+    combination of, per DOF, its ``rest`` value and the centres of ``cells`` equal cells of its
+    range ``lower..upper`` (the shoulder's: the arm across the body, out to the side, above the
+    shoulder; behind, forward, overhead; the elbow straight, half and strongly bent), the all-rest
+    combination left out: ``(cells + 1) ** len(rest) - 1`` rows. Nothing in it depends on a session."""
+    rest, lower, upper = (np.asarray(a, dtype=np.float64) for a in (rest, lower, upper))
+    centres = lower[:, None] + (upper - lower)[:, None] * (np.arange(cells) + 0.5)[None] / cells
+    values = np.concatenate([rest[:, None], centres], axis=1)  # (n, cells + 1), the rest first
+    idx = np.stack(np.meshgrid(*[np.arange(cells + 1)] * len(rest), indexing="ij"), -1).reshape(-1, len(rest))
+    return values[np.arange(len(rest))[None], idx][1:]
+
+
+def limb_restarts(
+    score: Likelihood,
+    relaxed: Likelihood,
+    pose: np.ndarray,
+    energy: float,
+    limbs: list[tuple[list[int], int]],
+    pose_stage: Callable[[np.ndarray, list[int], np.ndarray], tuple[np.ndarray, float]],
+    starts: int,
+    bounds: Bounds,
+    sigma: float = 0.35,
+) -> tuple[np.ndarray, float]:
+    """Stage 5b: every limb (ball joint DOFs, hinge) of the fitted ``pose`` (``energy`` by ``score``)
+    from ``starts`` more starts, the rest of the body held where stages 1-5 put it.
+
+    The grid of :func:`limb_start_grid` (the limb's values of the rest pose and the cells of its
+    limits) is scored by ``relaxed`` (stage 3's energy) at its first layer, one evaluation per
+    start, the best
+    ``starts`` of it fitted by ``pose_stage`` (CMA-Annealing, ``sigma`` rad), and a result kept
+    where ``score`` (stage 5's energy) is lower. The limbs in turn, each on the pose the previous
+    left. Returns the pose and its ``score``."""
+    best = (pose.copy(), float(energy))
+    for group, hinge in limbs:
+        act = [*group, hinge]
+        grid = limb_start_grid(np.zeros(len(act)), bounds.lower[act], bounds.upper[act])
+        cands = np.repeat(best[0][None], len(grid), axis=0)
+        cands[:, act] = grid
+        relaxed.set_layer(0)  # where CMA-Annealing starts: the widest basins
+        screen = relaxed(cands)
+        here, had = float(relaxed(best[0][None])[0]), best[1]
+        for k in np.argsort(screen, kind="stable")[:starts]:
+            p, _ = pose_stage(cands[k], act, np.full(len(act), sigma))
+            e = float(score(p[None])[0])
+            if e < best[1]:
+                best = (p, e)
+        # (the gate measured in benchmarks/init/README.md: the screen's best against the fitted limb)
+        log.debug("init: limb starts %d: first layer fitted %.4f, best start %.4f; energy %.4f -> %.4f",
+                  group[0], here, float(screen.min()), had, best[1])  # fmt: skip
+    return best
 
 
 def turned_pose(pose: np.ndarray, skeleton) -> np.ndarray:
