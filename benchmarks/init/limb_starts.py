@@ -89,7 +89,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{path.name} frame {args.frame} starts {k}: {count[0]} evals, {cpu:.0f} cpu s, mean "
                   f"{rec['stage4']['mean']:.0f} -> {rec['stage5']['mean']:.0f} -> {f['mean']:.0f} mm; "
                   f"r arm {f['r_upper_arm']:.0f} / {f['r_forearm']:.0f} / {f['r_hand']:.0f}, "
-                  f"l arm {f['l_upper_arm']:.0f} / {f['l_forearm']:.0f} / {f['l_hand']:.0f}, legs r {f['r_calf']:.0f} l {f['l_calf']:.0f}",
+                  f"l arm {f['l_upper_arm']:.0f} / {f['l_forearm']:.0f} / {f['l_hand']:.0f}, "
+                  f"legs r {f['r_calf']:.0f} l {f['l_calf']:.0f}",
                   flush=True)  # fmt: skip
     return 0
 
