@@ -23,6 +23,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="evaluations of each whole-pose CMA-ES run (default 10000; 0 = the thesis' hierarchy only)",
     )  # fmt: skip
     parser.add_argument("--refine-restarts", type=int, default=3, help="whole-pose CMA-ES runs (default 3)")
+    parser.add_argument("--limb-starts", type=int, default=2,
+                        help="starts per upper arm and thigh after the whole pose (default 2; 0 = none)")  # fmt: skip
     parser.add_argument("--no-shape", action="store_true", help="keep the mean shape, fit the pose only")
     parser.add_argument(
         "--shape-frames", type=int, default=4,
@@ -84,7 +86,7 @@ def config_from_args(args: argparse.Namespace):
         fit_shape=not args.no_shape, refine_evals=args.refine_evals, refine_restarts=args.refine_restarts,
         shape_frames=args.shape_frames, shape_rounds=args.shape_rounds, shape_evals=args.shape_evals,
         shape_pose_evals=args.shape_pose_evals, shape_probe=args.shape_probe, seed=args.seed,
-        silhouettes=args.silhouettes, landmarks=not args.no_landmarks,
+        silhouettes=args.silhouettes, landmarks=not args.no_landmarks, limb_starts=args.limb_starts,
     )  # fmt: skip
 
 

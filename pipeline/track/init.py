@@ -14,6 +14,19 @@ CMA-Annealing (Alg. 9) in the hierarchy of fig. 4.18:
 5. (beyond the thesis) the whole pose at once by CMA-ES (Alg. 8) on the plain XOR energy, a wide step
    and restarts: the stages above hold the other DOFs while a group moves, which leaves couplings out
    of reach (on the demo walk the first-frame error goes from 96 mm to 22 mm);
+5b. (beyond the thesis; ``limb_starts``) every upper arm and thigh from several starts, the rest of
+   the body where stage 5 left it: a grid over the limb's joint limits (ball joint and hinge, the
+   rest pose's values and the centres of three cells per DOF: :func:`limb_start_grid`) scored at
+   stage 3's first layer, the best ``limb_starts`` fitted by CMA-Annealing with the hinge free, a
+   result kept where stage 5's energy is lower; then, if a limb moved, one more stage-5 run
+   (:func:`limb_restarts`). Stages 3-4 start every limb from the rest pose with a 0.35-0.4 rad step
+   and stage 5 searches the whole pose with the same step, so a raised or strongly bent limb is out
+   of their reach although the true pose has the lower energy (crouch_F frame 0, the true body:
+   right forearm 528 mm, hand 576 mm off; squat_D the left hand 527 mm; walk_A the right hand
+   183 mm). The starts run after stage 5, not inside stage 3: there the rest of the body is still
+   in the rest pose (crouch_F: the legs straight in a deep crouch, the heading 64 degrees off) and
+   the limb's energy is the other limbs' mismatch; two starts per limb inside stage 3 left crouch_F's
+   arm where it was (benchmarks/init/README.md);
 6. the shape features (height, weight, muscle, gender, body shape for a MakeHuman body; height for a
    capsule body) fitted over several frames at once (:mod:`pipeline.track.shape_fit`; issue 16): the
    fitted frame and ``shape_frames - 1`` more chosen across the take, spread in time and unlike in
