@@ -493,29 +493,7 @@ def fit_pose(
                                kp_source, frame, full_cams, sk, config.layers)  # fmt: skip
 
     def pose_stage(start: np.ndarray, active: list[int], sigma: np.ndarray) -> tuple[np.ndarray, float]:
-        """CMA-Annealing over the ``active`` DOFs of ``start``, the other DOFs held."""
-        lik = relaxed()
-        act = np.array(active)
-
-        def energy_of(x: np.ndarray) -> np.ndarray:
-            full = np.repeat(start[None], len(x), axis=0)
-            full[:, act] = x
-            return lik(full)
-
-        res = CMAAnnealing.first_version(config.particles).run(  # its figures were tuned with it
-            LayeredEnergy(_Adapter(energy_of, lik)),
-            start[act],
-            np.diag(sigma**2),
-            budget=config.particles * config.layers,
-            bounds=Bounds(bounds.lower[act], bounds.upper[act]),
-            rng=rng,
-        )
-        out = start.copy()
-        out[act] = res.x
-        # energies of different layers are not comparable (the relaxation narrows): score the
-        # result at the sharpest layer, so headings and stages compare like with like
-        lik.set_layer(config.layers - 1)
-        return out, float(lik(out[None])[0])
+        return anneal_dofs(relaxed(), start, active, sigma, bounds, config, rng)
 
     root_t = [dof["root_tx"], dof["root_ty"], dof["root_tz"]]
     root_r = [dof["root_yaw"], dof["root_pitch"], dof["root_roll"]]
@@ -572,15 +550,9 @@ def fit_pose(
         )  # fmt: skip
         done("whole_pose", pose, e)
     if config.limb_starts > 0:
-        limbs = [(g, h) for g, h in zip(groups3[1:], hinges, strict=True)]
-        e = float(lik(pose[None])[0])  # stage 5's energy (stage 4's when there is no stage 5)
-        found = limb_restarts(lik, relaxed(), pose, e, limbs, pose_stage, config.limb_starts, bounds)
-        if found[1] < e:
-            pose, e = found
-            if config.refine_evals > 0:  # a limb moved: the whole pose again from there (one run)
-                polished = whole_pose(lik, pose, bounds, sk, evals=config.refine_evals, restarts=1, rng=rng,
-                                      popsize=config.refine_popsize, sigma=config.refine_sigma)  # fmt: skip
-                pose, e = polished if polished[1] < e else (pose, e)
+        e_now = float(lik(pose[None])[0])  # stage 5's energy (stage 4's when there is no stage 5)
+        pose, e = limb_stage(lik, relaxed, pose, e_now, sk, bounds, config, rng)
+        if e < e_now:
             done("limb_starts", pose, e)
     return FramePose(frame, pose, stages[-1][1], obs, stages, landmarks, seeded is not None)
 
@@ -596,6 +568,74 @@ def limb_start_grid(rest: np.ndarray, lower: np.ndarray, upper: np.ndarray, cell
     values = np.concatenate([rest[:, None], centres], axis=1)  # (n, cells + 1), the rest first
     idx = np.stack(np.meshgrid(*[np.arange(cells + 1)] * len(rest), indexing="ij"), -1).reshape(-1, len(rest))
     return values[np.arange(len(rest))[None], idx][1:]
+
+
+def anneal_dofs(
+    lik: Likelihood,
+    start: np.ndarray,
+    active: list[int],
+    sigma: np.ndarray,
+    bounds: Bounds,
+    config: InitConfig,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, float]:
+    """A stage of the hierarchy: CMA-Annealing (Alg. 9) over the ``active`` DOFs of ``start`` on the
+    layered energy ``lik``, the other DOFs held; the result and its energy at the sharpest layer."""
+    act = np.array(active)
+
+    def energy_of(x: np.ndarray) -> np.ndarray:
+        full = np.repeat(start[None], len(x), axis=0)
+        full[:, act] = x
+        return lik(full)
+
+    res = CMAAnnealing.first_version(config.particles).run(  # its figures were tuned with it
+        LayeredEnergy(_Adapter(energy_of, lik)),
+        start[act],
+        np.diag(sigma**2),
+        budget=config.particles * config.layers,
+        bounds=Bounds(bounds.lower[act], bounds.upper[act]),
+        rng=rng,
+    )
+    out = start.copy()
+    out[act] = res.x
+    # energies of different layers are not comparable (the relaxation narrows): score the
+    # result at the sharpest layer, so headings and stages compare like with like
+    lik.set_layer(config.layers - 1)
+    return out, float(lik(out[None])[0])
+
+
+def limb_stage(
+    score: Likelihood,
+    relaxed: Callable[[], Likelihood],
+    pose: np.ndarray,
+    energy: float,
+    skeleton,
+    bounds: Bounds,
+    config: InitConfig,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, float]:
+    """Stage 5b (module docstring) on ``pose`` (``energy`` by ``score``, stage 5's energy; ``relaxed()``
+    makes stage 3's): :func:`limb_restarts` over the upper arms and thighs with their hinges, then,
+    where a limb moved, one more stage-5 run. Returns the pose and its ``score``."""
+    names = [d.name for d in skeleton.dofs]
+    limbs = [
+        ([i for i, n in enumerate(names) if n.startswith(joint + "_")], names.index(hinge))
+        for joint, hinge in (("l_shoulder", "l_elbow_flexion"), ("r_shoulder", "r_elbow_flexion"),
+                             ("l_hip", "l_knee_flexion"), ("r_hip", "r_knee_flexion"))
+    ]  # fmt: skip
+
+    def stage(start: np.ndarray, active: list[int], sigma: np.ndarray) -> tuple[np.ndarray, float]:
+        return anneal_dofs(relaxed(), start, active, sigma, bounds, config, rng)
+
+    found = limb_restarts(score, relaxed(), pose, energy, limbs, stage, config.limb_starts, bounds)
+    if found[1] >= energy:
+        return pose, energy
+    if config.refine_evals > 0:  # a limb moved: the whole pose again from there (one run)
+        polished = whole_pose(score, found[0], bounds, skeleton, evals=config.refine_evals, restarts=1,
+                              rng=rng, popsize=config.refine_popsize, sigma=config.refine_sigma)  # fmt: skip
+        if polished[1] < found[1]:
+            return polished
+    return found
 
 
 def limb_restarts(
@@ -677,6 +717,13 @@ def _turned_around(
     start = np.clip(turned_pose(fp.pose, sk), bounds.lower, bounds.upper)
     pose, e = whole_pose(lik, start, bounds, sk, evals=config.refine_evals, restarts=1,
                          sigma=config.refine_sigma, popsize=config.refine_popsize, rng=rng)  # fmt: skip
+    if config.limb_starts > 0:  # the twin's limbs from several starts too (stage 5b)
+
+        def relaxed() -> Likelihood:
+            scene = Scene(body.pose_vertices, cams, body.mesh.faces, cull_backfaces=body.mesh.is_closed)
+            return make_likelihood("silhouette", fp.obs, scene, layers=config.layers)
+
+        pose, e = limb_stage(lik, relaxed, pose, e, sk, bounds, config, rng)
     e_now = float(lik(fp.pose[None])[0])
     log.info("init: frame %d: XOR %.4f, turned around %.4f%s", fp.frame, e_now, e,
              " (kept)" if e < e_now else "")  # fmt: skip
