@@ -26,7 +26,9 @@ CMA-Annealing (Alg. 9) in the hierarchy of fig. 4.18:
    183 mm). The starts run after stage 5, not inside stage 3: there the rest of the body is still
    in the rest pose (crouch_F: the legs straight in a deep crouch, the heading 64 degrees off) and
    the limb's energy is the other limbs' mismatch; two starts per limb inside stage 3 left crouch_F's
-   arm where it was (benchmarks/init/README.md);
+   arm where it was (benchmarks/init/README.md). The front / back twin of a shape frame (stage 6)
+   gets the same starts before the two are compared, and so does every wide refit of a shape
+   frame's pose on a new body (before round 2; a frame left out, on the final body);
 6. the shape features (height, weight, muscle, gender, body shape for a MakeHuman body; height for a
    capsule body) fitted over several frames at once (:mod:`pipeline.track.shape_fit`; issue 16): the
    fitted frame and ``shape_frames - 1`` more chosen across the take, spread in time and unlike in
@@ -54,7 +56,11 @@ starts from a high quantile of the silhouettes' apparent heights over the take
 
 Cost: stages 1-5 cost about ``(9 + 3 * headings) * particles * layers + restarts * refine_evals``
 energy evaluations per frame (~1.2 ms of CPU each, nearly independent of the resolution), the
-fitted frame with ``refine_restarts`` runs of stage 5, the other shape frames one; each shape round
+fitted frame with ``refine_restarts`` runs of stage 5, the other shape frames one; stage 5b
+``4 * (255 + limb_starts * particles * layers)`` more (the grid's 4^4 - 1 starts per limb) and
+``refine_evals`` where a limb moved, on the frame and again on its front / back twin (at the
+defaults 4,860 + 10,000 each: crouch_F, squat_D and walk_A frame 0 48-52 k -> 63-66 k, +29-31 %
+of a frame's stages 1-5 and 1.2-1.3x their CPU time); each shape round
 ``shape_evals`` bodies (~7 ms + 1.2 ms per frame each) and about ``6 * shape_frames *
 shape_pose_evals`` pose evaluations (the profile's five heights and its parabola's minimum). The
 defaults: about 0.35 M evaluations.
@@ -865,9 +871,18 @@ def initialise(
                 return p, float(lik(p[None])[0])
             bounds = Bounds(limits.lower, limits.upper)
             if not local:
-                return whole_pose(lik, p, bounds, new_body.skeleton, evals=config.refine_evals,
+                p, e = whole_pose(lik, p, bounds, new_body.skeleton, evals=config.refine_evals,
                                   restarts=1, sigma=config.refine_sigma, popsize=config.refine_popsize,
                                   rng=gen)  # fmt: skip
+                if config.limb_starts > 0 and not fp.seeded:  # stage 5b on the new body too
+
+                    def relaxed() -> Likelihood:
+                        sc = Scene(new_body.pose_vertices, cams, new_body.mesh.faces,
+                                   cull_backfaces=new_body.mesh.is_closed)  # fmt: skip
+                        return make_likelihood("silhouette", fp.obs, sc, layers=config.layers)
+
+                    p, e = limb_stage(lik, relaxed, p, e, new_body.skeleton, bounds, config, gen)
+                return p, e
             # the pose adjusted in small ranges with the shape (thesis 4.4.2)
             return whole_pose(
                 lik, p, bounds, new_body.skeleton, evals=config.shape_pose_evals, restarts=1,
