@@ -30,7 +30,8 @@ def main(argv: list[str] | None = None) -> int:
                 if m is None:
                     continue
                 fitted, best, before, after = map(float, m.groups()[1:])
-                key = ("gate open" if best < fitted else "gate shut", "improved" if after < 0.99 * before else "not")
+                gate = "gate open" if best < fitted else "gate shut"
+                key = (gate, "improved" if after < 0.99 * before else "not")
                 count[key] += 1
                 gain[key] += before - after
     for key in sorted(count):
