@@ -23,8 +23,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="evaluations of each whole-pose CMA-ES run (default 10000; 0 = the thesis' hierarchy only)",
     )  # fmt: skip
     parser.add_argument("--refine-restarts", type=int, default=3, help="whole-pose CMA-ES runs (default 3)")
-    parser.add_argument("--limb-starts", type=int, default=2,
-                        help="starts per upper arm and thigh after the whole pose (default 2; 0 = none)")  # fmt: skip
+    parser.add_argument(
+        "--limb-starts", type=int, default=2,
+        help="starts per upper arm and thigh after the whole pose (default 2; 0: none)",
+    )  # fmt: skip
     parser.add_argument("--no-shape", action="store_true", help="keep the mean shape, fit the pose only")
     parser.add_argument(
         "--shape-frames", type=int, default=4,
