@@ -63,7 +63,8 @@ defaults 4,860 + 10,000 each: crouch_F, squat_D and walk_A frame 0 48-52 k -> 63
 of a frame's stages 1-5 and 1.2-1.3x their CPU time); each shape round
 ``shape_evals`` bodies (~7 ms + 1.2 ms per frame each) and about ``6 * shape_frames *
 shape_pose_evals`` pose evaluations (the profile's five heights and its parabola's minimum). The
-defaults: about 0.35 M evaluations.
+defaults: about 0.35 M evaluations before stage 5b; 5b ran 20 times in a crouch_F init with
+``--anchor auto`` (16 with the stage-5 run after a move): +257 k.
 
 With 2D landmarks (``SESSION/keypoints/``, ``mocap segment``; issue #15) the landmarks of the frame
 are triangulated (RANSAC over views) and seed the root position, the heading and the limbs
