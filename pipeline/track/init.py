@@ -14,6 +14,21 @@ CMA-Annealing (Alg. 9) in the hierarchy of fig. 4.18:
 5. (beyond the thesis) the whole pose at once by CMA-ES (Alg. 8) on the plain XOR energy, a wide step
    and restarts: the stages above hold the other DOFs while a group moves, which leaves couplings out
    of reach (on the demo walk the first-frame error goes from 96 mm to 22 mm);
+5b. (beyond the thesis; ``limb_starts``) every upper arm and thigh from several starts, the rest of
+   the body where stage 5 left it: a grid over the limb's joint limits (ball joint and hinge, the
+   rest pose's values and the centres of three cells per DOF: :func:`limb_start_grid`) scored at
+   stage 3's first layer, the best ``limb_starts`` fitted by CMA-Annealing with the hinge free, a
+   result kept where stage 5's energy is lower; then, if a limb moved, one more stage-5 run
+   (:func:`limb_restarts`). Stages 3-4 start every limb from the rest pose with a 0.35-0.4 rad step
+   and stage 5 searches the whole pose with the same step, so a raised or strongly bent limb is out
+   of their reach although the true pose has the lower energy (crouch_F frame 0, the true body:
+   right forearm 528 mm, hand 576 mm off; squat_D the left hand 527 mm; walk_A the right hand
+   183 mm). The starts run after stage 5, not inside stage 3: there the rest of the body is still
+   in the rest pose (crouch_F: the legs straight in a deep crouch, the heading 64 degrees off) and
+   the limb's energy is the other limbs' mismatch; two starts per limb inside stage 3 left crouch_F's
+   arm where it was (benchmarks/init/README.md). The front / back twin of a shape frame (stage 6)
+   gets the same starts before the two are compared, and so does every wide refit of a shape
+   frame's pose on a new body (before round 2; a frame left out, on the final body);
 6. the shape features (height, weight, muscle, gender, body shape for a MakeHuman body; height for a
    capsule body) fitted over several frames at once (:mod:`pipeline.track.shape_fit`; issue 16): the
    fitted frame and ``shape_frames - 1`` more chosen across the take, spread in time and unlike in
@@ -41,10 +56,15 @@ starts from a high quantile of the silhouettes' apparent heights over the take
 
 Cost: stages 1-5 cost about ``(9 + 3 * headings) * particles * layers + restarts * refine_evals``
 energy evaluations per frame (~1.2 ms of CPU each, nearly independent of the resolution), the
-fitted frame with ``refine_restarts`` runs of stage 5, the other shape frames one; each shape round
+fitted frame with ``refine_restarts`` runs of stage 5, the other shape frames one; stage 5b
+``4 * (255 + limb_starts * particles * layers)`` more (the grid's 4^4 - 1 starts per limb) and
+``refine_evals`` where a limb moved, on the frame and again on its front / back twin (at the
+defaults 4,860 + 10,000 each: crouch_F, squat_D and walk_A frame 0 48-52 k -> 63-66 k, +29-31 %
+of a frame's stages 1-5 and 1.2-1.3x their CPU time); each shape round
 ``shape_evals`` bodies (~7 ms + 1.2 ms per frame each) and about ``6 * shape_frames *
 shape_pose_evals`` pose evaluations (the profile's five heights and its parabola's minimum). The
-defaults: about 0.35 M evaluations.
+defaults: about 0.35 M evaluations before stage 5b; 5b ran 20 times in a crouch_F init with
+``--anchor auto`` (16 with the stage-5 run after a move): +257 k.
 
 With 2D landmarks (``SESSION/keypoints/``, ``mocap segment``; issue #15) the landmarks of the frame
 are triangulated (RANSAC over views) and seed the root position, the heading and the limbs
@@ -134,6 +154,9 @@ class InitConfig:
         0: no profile; :func:`pipeline.track.shape_fit.height_profile`).
     needle_rounds : ``--body needle``: rounds of needle fit + pose refit on the needle body
         (:func:`fit_needle_body`).
+    limb_starts : stage 5b: starts per upper arm and thigh tried after stage 5 (0: none, the thesis'
+        hierarchy alone): the best of :func:`limb_start_grid` at the first (smoothest) layer, each
+        fitted by CMA-Annealing with the limb's ball joint and hinge free (:func:`limb_restarts`).
     seed : random seed.
     silhouettes : where the observed silhouettes come from (:data:`SILHOUETTE_SOURCES`).
     landmarks : use ``SESSION/keypoints/`` where the session has them (the seed, the keypoint term,
@@ -156,6 +179,7 @@ class InitConfig:
     shape_pose_sigma: float = 0.1
     fit_energy: str = "xor"
     needle_rounds: int = 2
+    limb_starts: int = 2
     seed: int = 0
     silhouettes: str = "auto"
     landmarks: bool = True
@@ -189,6 +213,8 @@ class InitConfig:
             )
         if self.shape_pose_evals < 0:
             raise InputError(f"must be >= 0, got {self.shape_pose_evals}", field="shape_pose_evals")
+        if self.limb_starts < 0:
+            raise InputError(f"must be >= 0, got {self.limb_starts}", field="limb_starts")
         if self.needle_rounds < 0:
             raise InputError(f"must be >= 0, got {self.needle_rounds}", field="needle_rounds")
         if not self.shape_pose_sigma > 0:
@@ -467,32 +493,14 @@ def fit_pose(
         if on_stage is not None:
             on_stage(name, float(e), p)
 
-    def pose_stage(start: np.ndarray, active: list[int], sigma: np.ndarray) -> tuple[np.ndarray, float]:
-        """CMA-Annealing over the ``active`` DOFs of ``start``, the other DOFs held."""
+    def relaxed() -> Likelihood:
+        """The energy of stages 1-4: the relaxed silhouette energy in ``config.layers`` layers."""
         scene = Scene(body.pose_vertices, cams, body.mesh.faces, cull_backfaces=body.mesh.is_closed)
-        lik = _with_keypoints(make_likelihood("silhouette", obs, scene, layers=config.layers), obs, scene,
-                              kp_source, frame, full_cams, sk, config.layers)  # fmt: skip
-        act = np.array(active)
+        return _with_keypoints(make_likelihood("silhouette", obs, scene, layers=config.layers), obs, scene,
+                               kp_source, frame, full_cams, sk, config.layers)  # fmt: skip
 
-        def energy_of(x: np.ndarray) -> np.ndarray:
-            full = np.repeat(start[None], len(x), axis=0)
-            full[:, act] = x
-            return lik(full)
-
-        res = CMAAnnealing.first_version(config.particles).run(  # its figures were tuned with it
-            LayeredEnergy(_Adapter(energy_of, lik)),
-            start[act],
-            np.diag(sigma**2),
-            budget=config.particles * config.layers,
-            bounds=Bounds(bounds.lower[act], bounds.upper[act]),
-            rng=rng,
-        )
-        out = start.copy()
-        out[act] = res.x
-        # energies of different layers are not comparable (the relaxation narrows): score the
-        # result at the sharpest layer, so headings and stages compare like with like
-        lik.set_layer(config.layers - 1)
-        return out, float(lik(out[None])[0])
+    def pose_stage(start: np.ndarray, active: list[int], sigma: np.ndarray) -> tuple[np.ndarray, float]:
+        return anneal_dofs(relaxed(), start, active, sigma, bounds, config, rng)
 
     root_t = [dof["root_tx"], dof["root_ty"], dof["root_tz"]]
     root_r = [dof["root_yaw"], dof["root_pitch"], dof["root_roll"]]
@@ -537,18 +545,144 @@ def fit_pose(
     for name, p, e in _pick_heading(results, travel, sk):
         pose = p
         done(name, pose, e)
+    scene = Scene(body.pose_vertices, cams, body.mesh.faces, cull_backfaces=body.mesh.is_closed)
+    lik = _with_keypoints(make_likelihood(config.fit_energy, obs, scene), obs, scene, kp_source, frame,
+                          full_cams, sk)  # fmt: skip
+    lik.set_layer(config.layers - 1)
     if config.refine_evals > 0:
-        scene = Scene(body.pose_vertices, cams, body.mesh.faces, cull_backfaces=body.mesh.is_closed)
-        lik = _with_keypoints(make_likelihood(config.fit_energy, obs, scene), obs, scene, kp_source, frame,
-                              full_cams, sk)  # fmt: skip
-        lik.set_layer(config.layers - 1)
         pose, e = whole_pose(
             lik, pose, bounds, sk, evals=config.refine_evals, popsize=config.refine_popsize, rng=rng,
             restarts=config.refine_restarts if refine_restarts is None else refine_restarts,
             sigma=config.refine_sigma,
         )  # fmt: skip
         done("whole_pose", pose, e)
+    if config.limb_starts > 0:
+        e_now = float(lik(pose[None])[0])  # stage 5's energy (stage 4's when there is no stage 5)
+        pose, e = limb_stage(lik, relaxed, pose, e_now, sk, bounds, config, rng)
+        if e < e_now:
+            done("limb_starts", pose, e)
     return FramePose(frame, pose, stages[-1][1], obs, stages, landmarks, seeded is not None)
+
+
+def limb_start_grid(rest: np.ndarray, lower: np.ndarray, upper: np.ndarray, cells: int = 3) -> np.ndarray:
+    """Starts for a limb's DOFs (a ball joint and its hinge) spread over their joint limits: every
+    combination of, per DOF, its ``rest`` value and the centres of ``cells`` equal cells of its
+    range ``lower..upper`` (the shoulder's: the arm across the body, out to the side, above the
+    shoulder; behind, forward, overhead; the elbow straight, half and strongly bent), the all-rest
+    combination left out: ``(cells + 1) ** len(rest) - 1`` rows. Nothing in it depends on a session."""
+    rest, lower, upper = (np.asarray(a, dtype=np.float64) for a in (rest, lower, upper))
+    centres = lower[:, None] + (upper - lower)[:, None] * (np.arange(cells) + 0.5)[None] / cells
+    values = np.concatenate([rest[:, None], centres], axis=1)  # (n, cells + 1), the rest first
+    idx = np.stack(np.meshgrid(*[np.arange(cells + 1)] * len(rest), indexing="ij"), -1).reshape(-1, len(rest))
+    return values[np.arange(len(rest))[None], idx][1:]
+
+
+def anneal_dofs(
+    lik: Likelihood,
+    start: np.ndarray,
+    active: list[int],
+    sigma: np.ndarray,
+    bounds: Bounds,
+    config: InitConfig,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, float]:
+    """A stage of the hierarchy: CMA-Annealing (Alg. 9) over the ``active`` DOFs of ``start`` on the
+    layered energy ``lik``, the other DOFs held; the result and its energy at the sharpest layer."""
+    act = np.array(active)
+
+    def energy_of(x: np.ndarray) -> np.ndarray:
+        full = np.repeat(start[None], len(x), axis=0)
+        full[:, act] = x
+        return lik(full)
+
+    res = CMAAnnealing.first_version(config.particles).run(  # its figures were tuned with it
+        LayeredEnergy(_Adapter(energy_of, lik)),
+        start[act],
+        np.diag(sigma**2),
+        budget=config.particles * config.layers,
+        bounds=Bounds(bounds.lower[act], bounds.upper[act]),
+        rng=rng,
+    )
+    out = start.copy()
+    out[act] = res.x
+    # energies of different layers are not comparable (the relaxation narrows): score the
+    # result at the sharpest layer, so headings and stages compare like with like
+    lik.set_layer(config.layers - 1)
+    return out, float(lik(out[None])[0])
+
+
+def limb_stage(
+    score: Likelihood,
+    relaxed: Callable[[], Likelihood],
+    pose: np.ndarray,
+    energy: float,
+    skeleton,
+    bounds: Bounds,
+    config: InitConfig,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, float]:
+    """Stage 5b (module docstring) on ``pose`` (``energy`` by ``score``, stage 5's energy; ``relaxed()``
+    makes stage 3's): :func:`limb_restarts` over the upper arms and thighs with their hinges, then,
+    where a limb moved, one more stage-5 run. Returns the pose and its ``score``."""
+    names = [d.name for d in skeleton.dofs]
+    limbs = [
+        ([i for i, n in enumerate(names) if n.startswith(joint + "_")], names.index(hinge))
+        for joint, hinge in (("l_shoulder", "l_elbow_flexion"), ("r_shoulder", "r_elbow_flexion"),
+                             ("l_hip", "l_knee_flexion"), ("r_hip", "r_knee_flexion"))
+    ]  # fmt: skip
+
+    def stage(start: np.ndarray, active: list[int], sigma: np.ndarray) -> tuple[np.ndarray, float]:
+        return anneal_dofs(relaxed(), start, active, sigma, bounds, config, rng)
+
+    found = limb_restarts(score, relaxed(), pose, energy, limbs, stage, config.limb_starts, bounds)
+    if found[1] >= energy:
+        return pose, energy
+    if config.refine_evals > 0:  # a limb moved: the whole pose again from there (one run)
+        polished = whole_pose(score, found[0], bounds, skeleton, evals=config.refine_evals, restarts=1,
+                              rng=rng, popsize=config.refine_popsize, sigma=config.refine_sigma)  # fmt: skip
+        if polished[1] < found[1]:
+            return polished
+    return found
+
+
+def limb_restarts(
+    score: Likelihood,
+    relaxed: Likelihood,
+    pose: np.ndarray,
+    energy: float,
+    limbs: list[tuple[list[int], int]],
+    pose_stage: Callable[[np.ndarray, list[int], np.ndarray], tuple[np.ndarray, float]],
+    starts: int,
+    bounds: Bounds,
+    sigma: float = 0.35,
+) -> tuple[np.ndarray, float]:
+    """Stage 5b: every limb (ball joint DOFs, hinge) of the fitted ``pose`` (``energy`` by ``score``)
+    from ``starts`` more starts, the rest of the body held where stages 1-5 put it.
+
+    The grid of :func:`limb_start_grid` (the limb's values of the rest pose and the cells of its
+    limits) is scored by ``relaxed`` (stage 3's energy) at its first layer, one evaluation per
+    start, the best
+    ``starts`` of it fitted by ``pose_stage`` (CMA-Annealing, ``sigma`` rad), and a result kept
+    where ``score`` (stage 5's energy) is lower. The limbs in turn, each on the pose the previous
+    left. Returns the pose and its ``score``."""
+    best = (pose.copy(), float(energy))
+    for group, hinge in limbs:
+        act = [*group, hinge]
+        grid = limb_start_grid(np.zeros(len(act)), bounds.lower[act], bounds.upper[act])
+        cands = np.repeat(best[0][None], len(grid), axis=0)
+        cands[:, act] = grid
+        relaxed.set_layer(0)  # where CMA-Annealing starts: the widest basins
+        screen = relaxed(cands)
+        here, had = float(relaxed(best[0][None])[0]), best[1]
+        for k in np.argsort(screen, kind="stable")[:starts]:
+            p, _ = pose_stage(cands[k], act, np.full(len(act), sigma))
+            e = float(score(p[None])[0])
+            if e < best[1]:
+                best = (p, e)
+        # (the gate measured in benchmarks/init/README.md: the screen's best against the fitted limb)
+        log.debug("init: limb starts %d: first layer fitted %.4f, best start %.4f; energy %.4f -> %.4f",
+                  group[0], here, float(screen.min()), had, best[1])  # fmt: skip
+    return best
 
 
 def turned_pose(pose: np.ndarray, skeleton) -> np.ndarray:
@@ -590,6 +724,13 @@ def _turned_around(
     start = np.clip(turned_pose(fp.pose, sk), bounds.lower, bounds.upper)
     pose, e = whole_pose(lik, start, bounds, sk, evals=config.refine_evals, restarts=1,
                          sigma=config.refine_sigma, popsize=config.refine_popsize, rng=rng)  # fmt: skip
+    if config.limb_starts > 0:  # the twin's limbs from several starts too (stage 5b)
+
+        def relaxed() -> Likelihood:
+            scene = Scene(body.pose_vertices, cams, body.mesh.faces, cull_backfaces=body.mesh.is_closed)
+            return make_likelihood("silhouette", fp.obs, scene, layers=config.layers)
+
+        pose, e = limb_stage(lik, relaxed, pose, e, sk, bounds, config, rng)
     e_now = float(lik(fp.pose[None])[0])
     log.info("init: frame %d: XOR %.4f, turned around %.4f%s", fp.frame, e_now, e,
              " (kept)" if e < e_now else "")  # fmt: skip
@@ -731,9 +872,18 @@ def initialise(
                 return p, float(lik(p[None])[0])
             bounds = Bounds(limits.lower, limits.upper)
             if not local:
-                return whole_pose(lik, p, bounds, new_body.skeleton, evals=config.refine_evals,
+                p, e = whole_pose(lik, p, bounds, new_body.skeleton, evals=config.refine_evals,
                                   restarts=1, sigma=config.refine_sigma, popsize=config.refine_popsize,
                                   rng=gen)  # fmt: skip
+                if config.limb_starts > 0 and not fp.seeded:  # stage 5b on the new body too
+
+                    def relaxed() -> Likelihood:
+                        sc = Scene(new_body.pose_vertices, cams, new_body.mesh.faces,
+                                   cull_backfaces=new_body.mesh.is_closed)  # fmt: skip
+                        return make_likelihood("silhouette", fp.obs, sc, layers=config.layers)
+
+                    p, e = limb_stage(lik, relaxed, p, e, new_body.skeleton, bounds, config, gen)
+                return p, e
             # the pose adjusted in small ranges with the shape (thesis 4.4.2)
             return whole_pose(
                 lik, p, bounds, new_body.skeleton, evals=config.shape_pose_evals, restarts=1,
