@@ -73,6 +73,7 @@ from pipeline.body.limits import load_joint_limits
 from pipeline.body.loader import Body, capsule_subject, load_body, save_capsule_subject
 from pipeline.body.needle import NeedleLayout, needle_layout, save_needle_subject
 from pipeline.body.needle_fit import fit_needles
+from pipeline.body.proportions import HeightProportions, load_height_proportions
 from pipeline.body.skeleton import load_skeleton
 from pipeline.core.atomic import check_output_path
 from pipeline.core.errors import InputError
@@ -220,15 +221,22 @@ class ShapeModel:
 
 
 class CapsuleShape(ShapeModel):
-    """The capsule test body; its only shape feature is the standing height (metres)."""
+    """The capsule test body; its only shape feature is the standing height (metres).
+
+    ``proportions``: where given (``--body needle``), the rest skeleton of a height is MakeHuman's
+    expected one (:class:`pipeline.body.proportions.HeightProportions`), else the template scaled
+    uniformly to it (the capsule test sessions are rendered with the template's proportions)."""
 
     names = ("height",)
 
-    def __init__(self) -> None:
+    def __init__(self, proportions: HeightProportions | None = None) -> None:
         self.lower, self.upper, self.start = np.array([1.4]), np.array([2.05]), np.array([1.75])
         self._skeleton = load_skeleton()
+        self.proportions = proportions
 
     def make(self, features: np.ndarray) -> Body:
+        if self.proportions is not None:
+            return capsule_subject(self.proportions.skeleton(float(features[0]), self._skeleton))
         return capsule_subject(self._skeleton, height=float(features[0]))
 
     def save(self, body: Body, features: np.ndarray, pose: np.ndarray, folder: Path) -> None:
@@ -999,10 +1007,12 @@ def run_init(
         raise InputError(f"frame {frame} is outside 0..{session.n_frames - 1}", field="--frame")
     if body == "pca":
         shape: ShapeModel = MakeHumanShape(shape_space)
-    elif body in ("capsule", "needle"):
-        # the needle body (4.3.1): the capsule's stages, then its needles and the poses on it
-        # (fit_needle_body)
+    elif body == "capsule":
         shape = CapsuleShape()
+    elif body == "needle":
+        # the needle body (4.3.1): the capsule's stages, then its needles and the poses on it
+        # (fit_needle_body), on MakeHuman's skeleton for the height where the shape space is here
+        shape = CapsuleShape(load_height_proportions(shape_space))
     else:
         raise InputError(f"body must be pca, capsule or needle, not {body!r}", field="--body")
     out = Path(out)
