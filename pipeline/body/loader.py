@@ -9,7 +9,11 @@ Two kinds of SUBJECT folder exist:
   the capsule test body of pipeline/body/primitives.py. It needs no MakeHuman data, which keeps the
   fast tests independent of the asset download;
 - a needle subject (``subject.json`` with ``"body": "needle"``): rest positions plus the needle
-  lengths of pipeline/body/needle.py (``mocap init --body needle``).
+  lengths of pipeline/body/needle.py (``mocap init --body needle``). Its rest positions are
+  MakeHuman's for the fitted height (:mod:`pipeline.body.proportions`), not the template's scaled
+  uniformly (:func:`capsule_subject`), which put the spine, neck, hips and knees 34-124 mm lower
+  than the MakeHuman rig's joints that MPJPE is measured against (82 mm over the evaluation joints
+  of a 1.80 m subject, 9 mm for the regression).
 
 ``subject.json`` of either kind may carry ``initial_pose`` (the pose vector ``mocap init`` found).
 """
@@ -58,7 +62,12 @@ class Body:
 
 
 def capsule_subject(skeleton: BodySkeleton | None = None, height: float | None = None) -> Body:
-    """A capsule body in memory (optionally scaled to a standing height in metres)."""
+    """A capsule body in memory (optionally scaled to a standing height in metres).
+
+    ``height`` scales ``skeleton`` uniformly, its top joint to the height: the template's proportions
+    (``assets/skeleton.toml``), which are not MakeHuman's (the spine 124 mm low at 1.80 m); for
+    MakeHuman's at a height pass ``pipeline.body.proportions.HeightProportions.skeleton(height, sk)``
+    as ``skeleton`` and no ``height``."""
     sk = skeleton if skeleton is not None else load_skeleton()
     if height is not None:
         top = float(sk.rest_positions[:, 2].max())

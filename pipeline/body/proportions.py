@@ -85,12 +85,14 @@ def height_proportions(space) -> HeightProportions:
     heights = np.asarray(pop["features"], dtype=np.float64)[:, 0]  # FEATURES[0] = "height", measured
     if weights.shape[0] < 3 or np.ptp(heights) <= 0.0:
         raise InputError("the population must hold bodies of several heights", field="population")
-    verts = space.vertices(weights)  # (N, V, 3)
-    floor = verts[:, : space.n_body_vertices, 2].min(axis=1)  # on the floor, as make_subject puts them
-    verts[..., 2] -= floor[:, None]
-    heads, tails = space.joints.ends(verts)
-    names, joints = joint_table(space.joints.bone_names, heads.swapaxes(0, 1), tails.swapaxes(0, 1))
-    joints = np.asarray(joints).swapaxes(0, 1)  # (N, J, 3)
+    # the bone ends are means of vertex sets, linear in the PCA weights: ends(mean) + p . ends(c_k)
+    nb = space.n_body_vertices
+    names, j_mean = joint_table(space.joints.bone_names, *space.joints.ends(space.mean))
+    bones = space.joints.bone_names
+    j_comp = np.stack([joint_table(bones, *space.joints.ends(c))[1] for c in space.components])
+    joints = j_mean + np.tensordot(weights, j_comp, axes=1)  # (N, J, 3)
+    floor = np.min(space.mean[:nb, 2] + weights @ space.components[:, :nb, 2], axis=1)
+    joints[..., 2] -= floor[:, None]  # on the floor, as make_subject puts the bodies
     design = np.stack([np.ones_like(heights), heights], axis=1)
     coef, *_ = np.linalg.lstsq(design, joints.reshape(len(heights), -1), rcond=None)
     fitted = (design @ coef).reshape(joints.shape)

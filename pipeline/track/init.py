@@ -29,7 +29,17 @@ CMA-Annealing (Alg. 9) in the hierarchy of fig. 4.18:
 
 The needle body (``--body needle``, thesis 4.3.1) runs stages 1-6 on the capsule body, then
 :func:`fit_needle_body`: the needles fitted over the shape frames and the poses refitted on the
-needle body, in rounds (the capsule's arms can settle inside its torso).
+needle body, in rounds (the capsule's arms can settle inside its torso). Both stand on MakeHuman's
+skeleton for their height (:mod:`pipeline.body.proportions`: the shape space population's joints
+regressed on its height), where the template scaled to the height stood before: the needle fit
+only moves the radii, so the joints stayed where the template puts them inside the body, and MPJPE
+(against the MakeHuman rig's joints) charged the difference every frame. On the raster walk's
+1.80 m subject the template put the Spine 124 mm, Spine1 76 mm, Neck 55 mm, hips 34 mm, knees 51 mm
+lower than the rig (relative to the Hips joint), 82 mm over the 16 evaluation joints, the regression
+9 mm (7 mm at 2.00 m, 8 mm at 1.50 m), and the needle body tracked at 1.79x the data-driven body's
+MPJPE (benchmarks/track/README.md, "The needle body"). The thesis' needle model has its skeleton
+given (4.4.1). Without a shape space (not fetched) the template stays, with a log line; the capsule
+body of ``--body capsule`` keeps it (its synthetic test sessions are rendered with it).
 
 The relaxed energy guides the pose stages but is not used for the shape: its coverage term rewards
 bodies larger than the outline (a 72 kg demo performer fitted 150 kg), while the XOR is unbiased
