@@ -24,11 +24,13 @@ from __future__ import annotations
 
 import logging
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
+from pipeline.body.primitives import DEFAULT_PARTS, CapsulePart
+from pipeline.body.primitives import REFERENCE_HEIGHT as PRIMITIVE_HEIGHT
 from pipeline.body.skeleton import BodySkeleton
 from pipeline.core.errors import InputError
 
@@ -52,6 +54,22 @@ class HeightProportions:
     slope: np.ndarray
     height_range: tuple[float, float]
     residual: np.ndarray
+    torso_centres: dict[str, float] = field(default_factory=dict)
+
+    def capsule_parts(self) -> tuple[CapsulePart, ...]:
+        """The capsule body's parts with the torso capsules moved forward to the torso's middle
+        (:data:`pipeline.body.primitives.DEFAULT_PARTS` otherwise): MakeHuman's spine joints sit in
+        the back, and a capsule centred on them stands 66-78 mm behind the body's middle at the
+        spine (1.80 m / 80 kg raster subject), which the silhouettes pay for by moving the whole
+        skeleton forward (tracked Spine1 49 mm, Hips 26 mm ahead on the raster walk)."""
+        parts = []
+        for part in DEFAULT_PARTS:
+            if part.start in self.torso_centres and part.end in self.torso_centres:
+                # offsets are for a REFERENCE_HEIGHT body (capsule_body scales them to the skeleton)
+                y0, y1 = (PRIMITIVE_HEIGHT * self.torso_centres[j] for j in (part.start, part.end))
+                part = replace(part, start_offset=(0.0, y0, 0.0), end_offset=(0.0, y1, 0.0))
+            parts.append(part)
+        return tuple(parts)
 
     def positions(self, height: float) -> np.ndarray:
         """(J, 3) joint positions for a standing height (metres)."""
@@ -98,8 +116,37 @@ def height_proportions(space) -> HeightProportions:
     fitted = (design @ coef).reshape(joints.shape)
     residual = np.sqrt(np.mean(np.sum((joints - fitted) ** 2, axis=-1), axis=0))
     j = joints.shape[1]
+    centres = _torso_centres(space, weights, floor, heights, names, joints)
     return HeightProportions(tuple(names), coef[0].reshape(j, 3), coef[1].reshape(j, 3),
-                             (float(heights.min()), float(heights.max())), residual)  # fmt: skip
+                             (float(heights.min()), float(heights.max())), residual, centres)  # fmt: skip
+
+
+TORSO_JOINTS = ("Hips", "Spine", "Spine1", "Neck")
+STRIP_HALF_WIDTH = 0.08  # metres: the torso's middle strip, |x| below it (the arms hang further out)
+BAND_HALF_HEIGHT = 0.025  # metres: the slice of the strip at a joint's height
+
+
+def _torso_centres(space, weights, floor, heights, names, joints) -> dict[str, float]:
+    """The forward (world y) offset of the body's front-back middle from each torso joint, at the
+    joint's height on the body's middle strip, as a fraction of the standing height: the mean over
+    the population. Only the strip's vertices of the mean body are followed through the bodies."""
+    nb = space.n_body_vertices
+    strip = np.flatnonzero(np.abs(space.mean[:nb, 0]) < STRIP_HALF_WIDTH)
+    verts = space.mean[strip] + np.tensordot(weights, space.components[:, strip], axes=1)  # (N, S, 3)
+    verts[..., 2] -= floor[:, None]
+    out = {}
+    for name in TORSO_JOINTS:
+        if name not in names:
+            continue
+        j = joints[:, names.index(name)]  # (N, 3)
+        offs = []
+        for i in range(len(heights)):
+            band = verts[i, np.abs(verts[i, :, 2] - j[i, 2]) < BAND_HALF_HEIGHT, 1]
+            if band.size:
+                offs.append((0.5 * (band.min() + band.max()) - j[i, 1]) / heights[i])
+        if offs:
+            out[name] = float(np.mean(offs))
+    return out
 
 
 def load_height_proportions(path: str | os.PathLike | None = None) -> HeightProportions | None:

@@ -83,6 +83,7 @@ from pipeline.body.limits import load_joint_limits
 from pipeline.body.loader import Body, capsule_subject, load_body, save_capsule_subject
 from pipeline.body.needle import NeedleLayout, needle_layout, save_needle_subject
 from pipeline.body.needle_fit import fit_needles
+from pipeline.body.primitives import capsule_body
 from pipeline.body.proportions import HeightProportions, load_height_proportions
 from pipeline.body.skeleton import load_skeleton
 from pipeline.core.atomic import check_output_path
@@ -246,7 +247,9 @@ class CapsuleShape(ShapeModel):
 
     def make(self, features: np.ndarray) -> Body:
         if self.proportions is not None:
-            return capsule_subject(self.proportions.skeleton(float(features[0]), self._skeleton))
+            sk = self.proportions.skeleton(float(features[0]), self._skeleton)
+            mesh = capsule_body(sk, parts=self.proportions.capsule_parts())
+            return Body(sk, mesh, "capsule", sk.zero_pose())
         return capsule_subject(self._skeleton, height=float(features[0]))
 
     def save(self, body: Body, features: np.ndarray, pose: np.ndarray, folder: Path) -> None:
