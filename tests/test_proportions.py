@@ -70,3 +70,24 @@ def test_without_a_shape_space_the_template_stays(tmp_path, caplog):
     with caplog.at_level(logging.INFO, logger="pipeline.body.proportions"):
         assert load_height_proportions(tmp_path / "absent.npz") is None
     assert "template skeleton" in caplog.text
+
+
+def _middle_offset_mm(vertices: np.ndarray, skeleton, joint: str) -> float:
+    """Forward offset (world y) of the body's front-back middle from ``joint``, on the middle strip."""
+    p = skeleton.rest_positions[skeleton.index(joint)]
+    band = vertices[(np.abs(vertices[:, 2] - p[2]) < 0.025) & (np.abs(vertices[:, 0]) < 0.08), 1]
+    return 1000 * (0.5 * (band.min() + band.max()) - p[1])
+
+
+def test_the_capsule_torso_stands_where_makehuman_s_torso_does(small_shape_space):
+    # MakeHuman's spine joints sit in the back: a torso capsule centred on them stands behind the body
+    truth = subj.make_subject(small_shape_space, {"height": 1.75})
+    truth_sk = truth.skeleton(load_skeleton())
+    hp = height_proportions(small_shape_space)
+    made = CapsuleShape(hp).make(np.array([truth.measured["height"]]))
+    centred = CapsuleShape().make(np.array([truth.measured["height"]]))  # the default parts
+    for joint in ("Spine", "Spine1"):
+        want = _middle_offset_mm(truth.vertices, truth_sk, joint)
+        assert want < -30.0, want  # the middle is in front of the joint (-Y is forwards)
+        assert abs(_middle_offset_mm(made.mesh.vertices, made.skeleton, joint) - want) < 20.0
+        assert abs(_middle_offset_mm(centred.mesh.vertices, centred.skeleton, joint) - want) > 30.0
