@@ -17,7 +17,16 @@ their joints from the rig placement as in :func:`pipeline.body.subject.make_subj
 linearly on the bodies' measured standing height, by least squares. Over the population the other
 features (weight, muscle, gender, shape) vary independently of the height, so the regression is
 their average at that height rather than one arbitrary body; its residual (a few mm to ~2 cm, the
-hips' width by gender the largest) is the spread a height alone cannot tell.
+hips' width by gender the largest) is the spread a height alone cannot tell. Against the
+ground-truth subjects of the raster sessions the regression is 9.4 mm from the rig's joints over the
+16 evaluation joints at 1.80 m, 6.6 mm at 2.00 m, 8.4 mm at 1.50 m (the template: 82, 86, 80 mm).
+
+MakeHuman's spine joints sit in the back of the torso (the body's front-back middle is 49 mm in
+front of Spine and Spine1 for the population's mean at 1.80 m, 66-78 mm for the 80 kg raster
+subject), so a capsule torso centred on them stands behind the body and the silhouettes pull the
+whole skeleton forward: :meth:`HeightProportions.capsule_parts` moves the torso capsules by the
+population's mean offset (:func:`_torso_centres`). On the raster walk that lowered the tracked
+needle body's torso and leg joints from 26.3 to 23.1 mm (benchmarks/track/README.md, "session 7").
 """
 
 from __future__ import annotations

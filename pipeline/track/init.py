@@ -37,9 +37,13 @@ only moves the radii, so the joints stayed where the template puts them inside t
 1.80 m subject the template put the Spine 124 mm, Spine1 76 mm, Neck 55 mm, hips 34 mm, knees 51 mm
 lower than the rig (relative to the Hips joint), 82 mm over the 16 evaluation joints, the regression
 9 mm (7 mm at 2.00 m, 8 mm at 1.50 m), and the needle body tracked at 1.79x the data-driven body's
-MPJPE (benchmarks/track/README.md, "The needle body"). The thesis' needle model has its skeleton
-given (4.4.1). Without a shape space (not fetched) the template stays, with a log line; the capsule
-body of ``--body capsule`` keeps it (its synthetic test sessions are rendered with it).
+MPJPE (benchmarks/track/README.md, "The needle body"). The capsule's torso is moved forward to
+the torso's middle (MakeHuman's spine joints sit in its back: ``HeightProportions.capsule_parts``).
+On that walk the needle body's torso and leg joints tracked at 23 mm (33 before, the data-driven
+body 16), its 16 joints at 1.56-1.69x the data-driven body's (1.79x before; the arms, 35-47 mm,
+vary from run to run). The thesis' needle model has its skeleton given (4.4.1). Without a shape
+space (not fetched) the template stays, with a log line; the capsule body of ``--body capsule``
+keeps it (its synthetic test sessions are rendered with it).
 
 The relaxed energy guides the pose stages but is not used for the shape: its coverage term rewards
 bodies larger than the outline (a 72 kg demo performer fitted 150 kg), while the XOR is unbiased
