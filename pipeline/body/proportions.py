@@ -26,7 +26,8 @@ front of Spine and Spine1 for the population's mean at 1.80 m, 66-78 mm for the 
 subject), so a capsule torso centred on them stands behind the body and the silhouettes pull the
 whole skeleton forward: :meth:`HeightProportions.capsule_parts` moves the torso capsules by the
 population's mean offset (:func:`_torso_centres`). On the raster walk that lowered the tracked
-needle body's torso and leg joints from 26.3 to 23.1 mm (benchmarks/track/README.md, "session 7").
+needle body's torso and leg joints from 26.9 to 23.9 mm, the mean of three seeds
+(benchmarks/track/README.md, "session 7").
 """
 
 from __future__ import annotations

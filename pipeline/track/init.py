@@ -39,9 +39,9 @@ lower than the rig (relative to the Hips joint), 82 mm over the 16 evaluation jo
 9 mm (7 mm at 2.00 m, 8 mm at 1.50 m), and the needle body tracked at 1.79x the data-driven body's
 MPJPE (benchmarks/track/README.md, "The needle body"). The capsule's torso is moved forward to
 the torso's middle (MakeHuman's spine joints sit in its back: ``HeightProportions.capsule_parts``).
-On that walk the needle body's torso and leg joints tracked at 23 mm (33 before, the data-driven
-body 16), its 16 joints at 1.56-1.69x the data-driven body's (1.79x before; the arms, 35-47 mm,
-vary from run to run). The thesis' needle model has its skeleton given (4.4.1). Without a shape
+On that walk (three seeds) the needle body's torso and leg joints tracked at 24 mm (33 before,
+the data-driven body 16), its 16 joints at 1.56x the data-driven body's (1.79x before; the arms,
+32-47 mm, vary from run to run). The thesis' needle model has its skeleton given (4.4.1). Without a shape
 space (not fetched) the template stays, with a log line; the capsule body of ``--body capsule``
 keeps it (its synthetic test sessions are rendered with it).
 
