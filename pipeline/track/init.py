@@ -44,7 +44,21 @@ CMA-Annealing (Alg. 9) in the hierarchy of fig. 4.18:
 
 The needle body (``--body needle``, thesis 4.3.1) runs stages 1-6 on the capsule body, then
 :func:`fit_needle_body`: the needles fitted over the shape frames and the poses refitted on the
-needle body, in rounds (the capsule's arms can settle inside its torso).
+needle body, in rounds (the capsule's arms can settle inside its torso). Both stand on MakeHuman's
+skeleton for their height (:mod:`pipeline.body.proportions`: the shape space population's joints
+regressed on its height), where the template scaled to the height stood before: the needle fit
+only moves the radii, so the joints stayed where the template puts them inside the body, and MPJPE
+(against the MakeHuman rig's joints) charged the difference every frame. On the raster walk's
+1.80 m subject the template put the Spine 124 mm, Spine1 76 mm, Neck 55 mm, hips 34 mm, knees 51 mm
+lower than the rig (relative to the Hips joint), 82 mm over the 16 evaluation joints, the regression
+9 mm (7 mm at 2.00 m, 8 mm at 1.50 m), and the needle body tracked at 1.79x the data-driven body's
+MPJPE (benchmarks/track/README.md, "The needle body"). The capsule's torso is moved forward to
+the torso's middle (MakeHuman's spine joints sit in its back: ``HeightProportions.capsule_parts``).
+On that walk (three seeds) the needle body's torso and leg joints tracked at 24 mm (33 before,
+the data-driven body 16), its 16 joints at 1.56x the data-driven body's (1.79x before; the arms,
+32-47 mm, vary from run to run). The thesis' needle model has its skeleton given (4.4.1). Without a shape
+space (not fetched) the template stays, with a log line; the capsule body of ``--body capsule``
+keeps it (its synthetic test sessions are rendered with it).
 
 The relaxed energy guides the pose stages but is not used for the shape: its coverage term rewards
 bodies larger than the outline (a 72 kg demo performer fitted 150 kg), while the XOR is unbiased
@@ -93,6 +107,8 @@ from pipeline.body.limits import load_joint_limits
 from pipeline.body.loader import Body, capsule_subject, load_body, save_capsule_subject
 from pipeline.body.needle import NeedleLayout, needle_layout, save_needle_subject
 from pipeline.body.needle_fit import fit_needles
+from pipeline.body.primitives import capsule_body
+from pipeline.body.proportions import HeightProportions, load_height_proportions
 from pipeline.body.skeleton import load_skeleton
 from pipeline.core.atomic import check_output_path
 from pipeline.core.errors import InputError
@@ -246,15 +262,24 @@ class ShapeModel:
 
 
 class CapsuleShape(ShapeModel):
-    """The capsule test body; its only shape feature is the standing height (metres)."""
+    """The capsule test body; its only shape feature is the standing height (metres).
+
+    ``proportions``: where given (``--body needle``), the rest skeleton of a height is MakeHuman's
+    expected one (:class:`pipeline.body.proportions.HeightProportions`), else the template scaled
+    uniformly to it (the capsule test sessions are rendered with the template's proportions)."""
 
     names = ("height",)
 
-    def __init__(self) -> None:
+    def __init__(self, proportions: HeightProportions | None = None) -> None:
         self.lower, self.upper, self.start = np.array([1.4]), np.array([2.05]), np.array([1.75])
         self._skeleton = load_skeleton()
+        self.proportions = proportions
 
     def make(self, features: np.ndarray) -> Body:
+        if self.proportions is not None:
+            sk = self.proportions.skeleton(float(features[0]), self._skeleton)
+            mesh = capsule_body(sk, parts=self.proportions.capsule_parts())
+            return Body(sk, mesh, "capsule", sk.zero_pose())
         return capsule_subject(self._skeleton, height=float(features[0]))
 
     def save(self, body: Body, features: np.ndarray, pose: np.ndarray, folder: Path) -> None:
@@ -1149,10 +1174,12 @@ def run_init(
         raise InputError(f"frame {frame} is outside 0..{session.n_frames - 1}", field="--frame")
     if body == "pca":
         shape: ShapeModel = MakeHumanShape(shape_space)
-    elif body in ("capsule", "needle"):
-        # the needle body (4.3.1): the capsule's stages, then its needles and the poses on it
-        # (fit_needle_body)
+    elif body == "capsule":
         shape = CapsuleShape()
+    elif body == "needle":
+        # the needle body (4.3.1): the capsule's stages, then its needles and the poses on it
+        # (fit_needle_body), on MakeHuman's skeleton for the height where the shape space is here
+        shape = CapsuleShape(load_height_proportions(shape_space))
     else:
         raise InputError(f"body must be pca, capsule or needle, not {body!r}", field="--body")
     out = Path(out)
