@@ -43,7 +43,8 @@ def main(session: str, subject: str) -> None:
     for kind, frame, pose in rows:
         e = float(pose_energy(observer, body, frame, pose, config)[0])
         h = float(lowest_foot(body, pose[None])[0])
-        err = np.linalg.norm(joints(body, pose)[ours] - joints(truth_body, truth[frame])[theirs], axis=1) * 1000
+        diff = joints(body, pose)[ours] - joints(truth_body, truth[frame])[theirs]
+        err = np.linalg.norm(diff, axis=1) * 1000
         worst = " ".join(f"{names[j]} {err[j]:.0f}" for j in np.argsort(err)[::-1][:4])
         print(f"{kind:11s} {frame:4d}  E {e:.3f}  foot {h:+.3f} m  MPJPE {err.mean():6.1f}  ({worst})")
         if kind == "shape frame" or frame not in pick:
