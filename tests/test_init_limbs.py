@@ -13,7 +13,7 @@ from pipeline.io.bvh import read_bvh
 from pipeline.observe.observations import FrameObservations, ObservationConfig, Observer
 from pipeline.synth.cameras import RingRig
 from pipeline.synth.session import SynthConfig, make_session
-from pipeline.track.init import InitConfig, fit_pose, limb_start_grid
+from pipeline.track.init import InitConfig, fit_pose, limb_start_grid, pose_stage_names
 from pipeline.track.overlay import model_silhouettes
 from pipeline.track.run import open_session
 
@@ -59,8 +59,11 @@ def test_raised_bent_arm_is_found_from_the_limb_starts(raised_arm):
     observer, body, truth, obs = raised_arm
     config = InitConfig(refine_evals=3000, refine_popsize=30, refine_restarts=1, fit_shape=False)
     assert config.limb_starts > 0  # the default
-    fp = fit_pose(observer, 0, body, config, np.random.default_rng(0), obs=obs)
+    reported = []
+    fp = fit_pose(observer, 0, body, config, np.random.default_rng(0), obs=obs,
+                  on_stage=lambda name, e, p: reported.append(name))  # fmt: skip
     assert fp.stages[-1][0] == "limb_starts"
+    assert reported == pose_stage_names(config)  # what the init's progress counts
     sk = body.skeleton
     err = np.linalg.norm(joint_positions(fp.pose[None], sk)[0] - joint_positions(truth[None], sk)[0], axis=1)
     hands = 1000 * err[[sk.index("RightHand"), sk.index("LeftHand")]]

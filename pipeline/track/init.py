@@ -584,8 +584,7 @@ def fit_pose(
     if config.limb_starts > 0:
         e_now = float(lik(pose[None])[0])  # stage 5's energy (stage 4's when there is no stage 5)
         pose, e = limb_stage(lik, relaxed, pose, e_now, sk, bounds, config, rng)
-        if e < e_now:
-            done("limb_starts", pose, e)
+        done("limb_starts", pose, e)  # reported when nothing moved too: the progress counts it
     return FramePose(frame, pose, stages[-1][1], obs, stages, landmarks, seeded is not None)
 
 
@@ -768,7 +767,8 @@ def pose_stage_names(config: InitConfig) -> list[str]:
     """Names of the stages :func:`fit_pose` reports, in order."""
     names = ["torso_translation", "torso_rotation", "neck", "l_shoulder", "r_shoulder", "l_hip", "r_hip",
              "forearms_calves"]  # fmt: skip
-    return names + (["whole_pose"] if config.refine_evals > 0 else [])
+    names += ["whole_pose"] if config.refine_evals > 0 else []
+    return names + (["limb_starts"] if config.limb_starts > 0 else [])
 
 
 def _surveys(shape: ShapeModel, config: InitConfig) -> bool:
