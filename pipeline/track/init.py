@@ -709,6 +709,17 @@ def limb_restarts(
     return best
 
 
+def relaxed_energy(body: Body, cams, obs: FrameObservations, layers: int) -> Callable[[], Likelihood]:
+    """A maker of stages 1-4's energy for ``body`` against ``obs`` (the relaxed silhouettes in
+    ``layers`` layers, no keypoint term): what :func:`limb_stage` anneals a limb on."""
+
+    def make() -> Likelihood:
+        scene = Scene(body.pose_vertices, cams, body.mesh.faces, cull_backfaces=body.mesh.is_closed)
+        return make_likelihood("silhouette", obs, scene, layers=layers)
+
+    return make
+
+
 def turned_pose(pose: np.ndarray, skeleton) -> np.ndarray:
     """``pose`` turned 180 degrees about the vertical, mirrored left to right: the left and right limbs'
     angles swapped (their conventions are anatomical, the same sign on both sides), the torso's roll
@@ -749,12 +760,8 @@ def _turned_around(
     pose, e = whole_pose(lik, start, bounds, sk, evals=config.refine_evals, restarts=1,
                          sigma=config.refine_sigma, popsize=config.refine_popsize, rng=rng)  # fmt: skip
     if config.limb_starts > 0:  # the twin's limbs from several starts too (stage 5b)
-
-        def relaxed() -> Likelihood:
-            scene = Scene(body.pose_vertices, cams, body.mesh.faces, cull_backfaces=body.mesh.is_closed)
-            return make_likelihood("silhouette", fp.obs, scene, layers=config.layers)
-
-        pose, e = limb_stage(lik, relaxed, pose, e, sk, bounds, config, rng)
+        pose, e = limb_stage(lik, relaxed_energy(body, cams, fp.obs, config.layers), pose, e, sk, bounds,
+                             config, rng)  # fmt: skip
     e_now = float(lik(fp.pose[None])[0])
     log.info("init: frame %d: XOR %.4f, turned around %.4f%s", fp.frame, e_now, e,
              " (kept)" if e < e_now else "")  # fmt: skip
@@ -901,12 +908,7 @@ def initialise(
                                   restarts=1, sigma=config.refine_sigma, popsize=config.refine_popsize,
                                   rng=gen)  # fmt: skip
                 if config.limb_starts > 0 and not fp.seeded:  # stage 5b on the new body too
-
-                    def relaxed() -> Likelihood:
-                        sc = Scene(new_body.pose_vertices, cams, new_body.mesh.faces,
-                                   cull_backfaces=new_body.mesh.is_closed)  # fmt: skip
-                        return make_likelihood("silhouette", fp.obs, sc, layers=config.layers)
-
+                    relaxed = relaxed_energy(new_body, cams, fp.obs, config.layers)
                     p, e = limb_stage(lik, relaxed, p, e, new_body.skeleton, bounds, config, gen)
                 return p, e
             # the pose adjusted in small ranges with the shape (thesis 4.4.2)
