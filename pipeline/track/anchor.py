@@ -11,7 +11,7 @@ carries the loss to the end. With ``--anchor auto`` the init then
    final body (the fitted frame and the other shape frames) are candidates with those poses, whether
    or not they are among the spread frames. A cheap fit of a frame the shape fit posed well can lose
    to a poor frame: on the widened set's crouch_F (tree 4eb4e84) the cheap fits of shape frames 12 and 29
-   scored 0.44 and 0.29 where their shape-fit poses score 0.15 and 0.10, so frame 0 (0.26, its right
+   scored 0.44 and 0.29 where their shape-fit poses score 0.16 and 0.12, so frame 0 (0.26, its right
    leg and arm on the wrong side: 201 mm) was chosen over frame 29 (34 mm), and the take tracked at
    174 mm;
 2. scores every candidate by the init's whole-pose energy, the silhouette XOR (per view XOR over the
