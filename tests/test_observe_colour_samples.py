@@ -108,11 +108,28 @@ def test_weighted_sum_shares_the_pass_and_equals_its_terms(frame, silhouette):
     scene, obs, true = frame
     sil, col = silhouette(obs, scene), L.ColourDeltaE(obs, scene, n_samples=600)
     both = L.WeightedSum([(1.0, sil), (0.05, col)])
-    assert both.shared_pass == (0, 1)
+    assert both.shared_pass is not None and both.shared_pass[0] == 0
+    assert [j for j, _ in both.shared_pass[2]] == [1]
     poses = _poses(true, 6, 6)
     for layer in (0, 9):
         both.set_layer(layer)
         assert np.array_equal(both(poses), 0.0 + 1.0 * sil(poses) + 0.05 * col(poses))
+
+
+def test_weighted_sum_shares_the_pass_with_mi_and_colour(frame):
+    """Silhouette + CIEDE2000 + MI: one raster pass at MI's pixels, CIEDE2000 reading its subset."""
+    scene, obs, true = frame
+    sil, col, mi = L.RelaxedSilhouette(obs, scene), L.ColourDeltaE(obs, scene, n_samples=600), \
+        L.MutualInformationLikelihood(obs, scene)
+    three = L.WeightedSum([(1.0, sil), (0.05, col), (1.0, mi)])
+    i, rows, readers = three.shared_pass
+    assert i == 0 and rows is mi.samples.rows
+    assert dict(readers)[2] is None and dict(readers)[1] is not None  # colour reads MI's columns
+    poses = _poses(true, 6, 6)
+    for layer in (0, 9):
+        three.set_layer(layer)
+        want = 0.0 + 1.0 * sil(poses) + 0.05 * col(poses) + 1.0 * mi(poses)
+        assert np.allclose(three(poses), want, rtol=0, atol=1e-12)
     cie94 = L.ColourDeltaE(obs, scene, metric="cie94", n_samples=600)
     assert L.WeightedSum([(1.0, sil), (0.05, cie94)]).shared_pass is None  # CIE94 keeps its own path
 
@@ -137,3 +154,20 @@ def test_bad_inputs(frame):
             target=L.SilhouetteXOR(obs, scene).target,
             samples=sample_rows(lik.pixels[:2], SIZE),
         )
+
+
+def test_subset_columns_gather_the_sub_z_buffer(frame):
+    from pipeline.render.raster import gather_columns, subset_columns
+
+    scene, obs, true = frame
+    rng = np.random.default_rng(5)
+    big = [rng.choice(SIZE[0] * SIZE[1], 900, replace=False) for _ in range(4)]
+    small = [rng.choice(b, 100 + 50 * v, replace=False) for v, b in enumerate(big)]
+    rb, rs = sample_rows(big, SIZE), sample_rows(small, SIZE)
+    cols = subset_columns(rb, rs)
+    screen = scene.screen(_poses(true, 3, 1))
+    fa_big = faces_at_samples(screen, scene.faces, rb, cull_backfaces=True)
+    got = gather_columns(fa_big, cols, rs.sample_x.shape[1])
+    assert np.array_equal(got, faces_at_samples(screen, scene.faces, rs, cull_backfaces=True))
+    other = [np.append(s, np.setdiff1d(np.arange(SIZE[0] * SIZE[1]), b)[:1]) for s, b in zip(small, big)]
+    assert subset_columns(rb, sample_rows(other, SIZE)) is None  # a pixel outside the big set

@@ -69,3 +69,43 @@ def test_compose_over_background():
     mask[1, 2, 3] = True
     out = M.compose_over_background(model, mask, bg)
     assert out[0].sum() == 0 and out[1, 2, 3].tolist() == [1, 1, 1] and out[1].sum() == 3
+
+
+def test_joint_energies_compiled_equal_scipy_parzen():
+    """The compiled eq. 6.3.2 from joint histograms equals the scipy Parzen window path per channel."""
+    rng = np.random.default_rng(7)
+    joints = rng.integers(0, 40, (5, 3, 16, 16)) * (rng.random((5, 3, 16, 16)) < 0.3)
+    joints[1, 2] = 0  # an empty channel adds nothing
+    for cfg in (M.MIConfig(bins=16, sigma=1.0, weights=(1.0, 0.5, 0.25)), M.MIConfig(bins=16, sigma=0.0),
+                M.MIConfig(bins=16, sigma=2.3, weights=(0.0, 1.0, 1.0))):
+        want = np.zeros(5)
+        for c in range(3):
+            if cfg.weights[c]:
+                want -= cfg.weights[c] * M._mi_from_joint(joints[:, c], cfg.sigma)
+        assert np.allclose(M.mi_energy_from_joints(joints, cfg), want, rtol=1e-12, atol=1e-13)
+
+
+def test_fast_path_equals_synthesised_images():
+    """The binned-observation path (covered pixels moved out of the background histogram) gives
+    the energies of mi_energy on the model drawn over the background, at every sample."""
+    from pipeline.observe import likelihood as L
+    from pipeline.observe import synthetic as S
+    from pipeline.render.raster import faces_at_samples
+    from pipeline.render.scene import Scene
+
+    size = (64, 48)
+    v, f = S.ellipsoid_mesh((0.3, 0.15, 0.5))
+    cams = S.ring_cameras(3, size, fov=40.0)
+    scene = Scene(S.rigid_body(v), cams, f, S.vertex_colours_lab(v), cull_backfaces=True)
+    true = np.array([0.02, -0.03, 0.01, 0.2, 0.1, -0.1])
+    obs = S.observe(scene, true)
+    lik = L.MutualInformationLikelihood(obs, scene, config=M.MIConfig(bins=24, sigma=1.0, weights=(1.0, 0.7, 0.3)))
+    poses = true + np.random.default_rng(2).normal(0, 0.05, (7, true.size))
+    screen = scene.screen(poses)
+    fa = faces_at_samples(screen, scene.faces, lik.samples.rows, cull_backfaces=True)
+    assert 0.05 < (fa >= 0).mean() < 0.9  # covered and background samples both exercised
+    e = lik.energy_from_screen(screen)
+    assert np.allclose(e, lik.energy_reference(screen), rtol=0, atol=1e-12)
+    assert np.argmin(lik(np.vstack([true, poses]))) == 0  # the true pose shares the most information
+    sub = L.MutualInformationLikelihood(obs, scene, n_samples=300)  # sampled pixels: same equality
+    assert np.allclose(sub.energy_from_screen(screen), sub.energy_reference(screen), rtol=0, atol=1e-12)

@@ -49,7 +49,7 @@ from pipeline.observe.colour_samples import ciede2000_at_samples, colour_samples
 from pipeline.observe.distance import RelaxationSchedule, relax
 from pipeline.observe.gradual import GradualConfig, GradualSampler, blur
 from pipeline.observe.landmark_model import MODEL_INDICES, default_offsets, model_points
-from pipeline.observe.mi import MIConfig, mi_energy
+from pipeline.observe.mi import MIConfig, mi_energy, mi_energy_from_joints, mi_joint_at_faces, mi_samples
 from pipeline.observe.observations import FrameObservations
 from pipeline.render.fused import (
     colour_target,
@@ -57,7 +57,7 @@ from pipeline.render.fused import (
     fused_silhouette_scores,
     silhouette_target,
 )
-from pipeline.render.raster import faces_at_samples, render_colour
+from pipeline.render.raster import faces_at_samples, gather_columns, render_colour, subset_columns
 from pipeline.render.scene import SENTINEL_L, Scene
 
 log = logging.getLogger(__name__)
@@ -277,8 +277,20 @@ class MutualInformationLikelihood(_Synthesising):
                  rng: np.random.Generator | int | None = 0) -> None:
         super().__init__(obs, scene, n_samples, margin, rng)
         self.config = config or MIConfig()
+        # the observation binned once per frame (pipeline.observe.mi, "Fast path")
+        self.samples = mi_samples(self._obs_flat, self._bg_flat, self.pixels, obs.size, self.config)
 
     def energy_from_screen(self, screen: np.ndarray) -> np.ndarray:
+        fa = faces_at_samples(screen, self.scene.faces, self.samples.rows, cull_backfaces=self.scene.cull_backfaces)
+        return self.energy_from_faces(screen, fa)
+
+    def energy_from_faces(self, screen: np.ndarray, face_at: np.ndarray) -> np.ndarray:
+        """MI energies from the visible faces ``(N, Vw, S_max)`` at ``self.samples.rows``."""
+        joints = mi_joint_at_faces(face_at, screen, self.scene.faces, self.scene.colours, self.samples)
+        return mi_energy_from_joints(joints, self.config).mean(axis=1)
+
+    def energy_reference(self, screen: np.ndarray) -> np.ndarray:
+        """The same energies from the synthesised pixels and :func:`mi_energy` (the readable path)."""
         syn = self.synthesised(screen)
         e = []
         for v, s in enumerate(syn):
@@ -559,12 +571,23 @@ class WeightedSum(Likelihood):
         super().__init__(first.obs, first.scene)
         self.terms = [(float(w), t) for w, t in terms]
         self.uses_screen = any(t.uses_screen for _, t in self.terms)
-        # a silhouette term and a CIEDE2000 term share one raster pass: the silhouette kernel also
-        # keeps the z-buffer at the colour samples (one triangle setup for both; same energies)
+        # a silhouette term and the terms that read the z-buffer at sample pixels (CIEDE2000, MI)
+        # share one raster pass: the silhouette kernel also keeps the visible face at the largest
+        # term's samples, and a term whose samples are a subset of those reads its columns (one
+        # triangle setup for all; the same energies)
         sil = [i for i, (_, t) in enumerate(self.terms) if isinstance(t, (RelaxedSilhouette, SilhouetteXOR))]
-        col = [i for i, (_, t) in enumerate(self.terms)
-               if isinstance(t, ColourDeltaE) and t.samples is not None]
-        self.shared_pass = (sil[0], col[0]) if sil and col else None
+        faced = [i for i, (_, t) in enumerate(self.terms)
+                 if isinstance(t, (ColourDeltaE, MutualInformationLikelihood)) and t.samples is not None]
+        self.shared_pass: tuple[int, object, list[tuple[int, list[np.ndarray] | None]]] | None = None
+        if sil and faced:
+            big = max(faced, key=lambda i: int(self.terms[i][1].samples.rows.counts.sum()))
+            rows = self.terms[big][1].samples.rows
+            readers: list[tuple[int, list[np.ndarray] | None]] = []
+            for i in faced:
+                cols = None if i == big else subset_columns(rows, self.terms[i][1].samples.rows)
+                if i == big or cols is not None:
+                    readers.append((i, cols))
+            self.shared_pass = (sil[0], rows, readers)
 
     def set_layer(self, layer: int) -> None:
         super().set_layer(layer)
@@ -574,11 +597,17 @@ class WeightedSum(Likelihood):
     def _shared(self, screen: np.ndarray | None) -> dict[int, np.ndarray]:
         if self.shared_pass is None or screen is None:
             return {}
-        i, j = self.shared_pass
-        sil, col = self.terms[i][1], self.terms[j][1]
+        i, rows, readers = self.shared_pass
+        sil = self.terms[i][1]
         r = fused_silhouette_scores(screen, self.scene.faces, target=sil.target,
-                                    cull_backfaces=self.scene.cull_backfaces, samples=col.samples.rows)
-        return {i: sil.energy_from_scores(r), j: col.energy_from_faces(screen, r["faces_at"])}
+                                    cull_backfaces=self.scene.cull_backfaces, samples=rows)
+        done = {i: sil.energy_from_scores(r)}
+        for j, cols in readers:
+            t = self.terms[j][1]
+            fa = r["faces_at"] if cols is None else \
+                gather_columns(r["faces_at"], cols, t.samples.rows.sample_x.shape[1])
+            done[j] = t.energy_from_faces(screen, fa)
+        return done
 
     def energy_of(self, poses: np.ndarray, screen: np.ndarray | None) -> np.ndarray:
         done = self._shared(screen)

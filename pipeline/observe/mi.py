@@ -15,6 +15,15 @@ of ``x``), it is unchanged by an intensity inversion ``y -> range_max + range_mi
 the bins), and it drops as the synthesised image is shifted away from alignment.
 
 Channel ranges: ``L`` in [0, 100], ``a`` and ``b`` in [-110, 110] by default.
+
+Fast path (:class:`MISamples`, :func:`mi_energy_at_faces`): the tracker evaluates hundreds of poses
+per layer against one observation. Everything about the observation is binned once per frame: the
+observed value's bin at each pixel, the background's bin there, and the joint histogram of a render
+that covers nothing (observed against background). A pose's joint histogram is that one with each
+covered pixel moved from its (observed, background) cell to its (observed, model) cell, so the work
+per pose follows the pixels the model covers, and the model's colour there is interpolated from the
+visible face straight into the histogram (no synthesised image). The counts are those of
+:func:`mi_energy` on the synthesised image, exactly (tested).
 """
 
 from __future__ import annotations
@@ -27,6 +36,7 @@ import numpy as np
 from scipy import ndimage
 
 from pipeline.core.errors import InputError
+from pipeline.render.scene import perspective_weights
 
 log = logging.getLogger(__name__)
 
@@ -164,3 +174,181 @@ def compose_over_background(
     """
     mask = np.asarray(model_mask, dtype=bool)[..., None]
     return np.where(mask, model_lab, np.asarray(background_lab)[None]).astype(np.float32)
+
+
+@dataclass(frozen=True)
+class MISamples:
+    """One frame's observation at the MI pixels, binned (:func:`mi_samples`).
+
+    ``obs_bins`` / ``bg_bins``: (Vw, S_max, 3) int64 bins of the observed / background values at the
+    sorted samples of ``rows`` (a :class:`pipeline.render.raster.SampleRows`); ``bg_joint``: (Vw, 3, B, B)
+    int64, the joint histogram (observed, background) over each view's samples; ``lo`` / ``scale``:
+    the binning ``floor((value - lo) * scale)`` per channel.
+    """
+
+    rows: object
+    obs_bins: np.ndarray
+    bg_bins: np.ndarray
+    bg_joint: np.ndarray
+    lo: np.ndarray
+    scale: np.ndarray
+
+
+def mi_samples(observed: np.ndarray, background: np.ndarray, pixels, size, config: MIConfig | None = None) -> MISamples:
+    """Bin a frame's observation and background at each view's pixels, once per frame.
+
+    ``observed``, ``background``: (Vw, H*W, 3) or (Vw, H, W, 3) Lab; ``pixels``: per view, flat
+    indices; ``size``: (width, height).
+    """
+    from pipeline.render.raster import sample_rows
+
+    config = config or MIConfig()
+    rows = sample_rows(pixels, size)
+    vw = rows.n_views
+    w, h = rows.size
+    obs = np.asarray(observed, dtype=np.float64).reshape(vw, -1, 3)
+    bg = np.asarray(background, dtype=np.float64).reshape(vw, -1, 3)
+    if obs.shape[1] != w * h or bg.shape[1] != w * h:
+        raise InputError(f"expected {vw} Lab images of {w}x{h}, got {np.shape(observed)} / {np.shape(background)}",
+                         field="observed")
+    b = config.bins
+    smax = rows.sample_x.shape[1]
+    ob = np.zeros((vw, smax, 3), np.int64)
+    bb = np.zeros((vw, smax, 3), np.int64)
+    joint = np.zeros((vw, 3, b, b), np.int64)
+    for v, order in enumerate(rows.order):
+        idx = np.asarray(pixels[v], dtype=np.int64).ravel()[order]
+        for c, (lo, hi) in enumerate(config.ranges):
+            ob[v, : len(idx), c] = _bin(obs[v, idx, c], lo, hi, b)
+            bb[v, : len(idx), c] = _bin(bg[v, idx, c], lo, hi, b)
+            np.add.at(joint[v, c], (ob[v, : len(idx), c], bb[v, : len(idx), c]), 1)
+    lo = np.array([r[0] for r in config.ranges], dtype=np.float64)
+    scale = np.array([b / (r[1] - r[0]) for r in config.ranges], dtype=np.float64)
+    return MISamples(rows, ob, bb, joint, lo, scale)
+
+
+@nb.njit(cache=True, parallel=True)
+def _mi_joint_kernel(face_at, sv, faces, colours, sample_x, sample_y, counts, obs_bins, bg_bins, bg_joint,
+                     lo, scale, bins, out):  # pragma: no cover - numba
+    n, vw = face_at.shape[0], face_at.shape[1]
+    nch = out.shape[2]
+    for t in nb.prange(n * vw):
+        i = t // vw
+        v = t - i * vw
+        o = out[i, v]
+        o[:, :, :] = bg_joint[v]
+        svi = sv[i, v]
+        for s in range(counts[v]):
+            f = face_at[i, v, s]
+            if f < 0:
+                continue
+            i0, i1, i2 = faces[f, 0], faces[f, 1], faces[f, 2]
+            q0, q1, q2, qs = perspective_weights(svi, i0, i1, i2, float(sample_x[v, s]), float(sample_y[v, s]))
+            for c in range(nch):
+                val = (q0 * colours[i0, c] + q1 * colours[i1, c] + q2 * colours[i2, c]) / qs
+                q = np.floor((val - lo[c]) * scale[c])  # the binning of _bin
+                k = 0 if q < 0 else (bins - 1 if q > bins - 1 else int(q))
+                ob = obs_bins[v, s, c]
+                o[c, ob, bg_bins[v, s, c]] -= 1
+                o[c, ob, k] += 1
+
+
+def mi_joint_at_faces(face_at: np.ndarray, screen: np.ndarray, faces: np.ndarray, colours: np.ndarray,
+                      samples: MISamples) -> np.ndarray:
+    """Joint histograms ``(N, Vw, 3, B, B)`` int64 of the observation against each render's synthesised
+    image (the model over the background) at ``samples``, from the visible face ``face_at (N, Vw, S_max)``
+    at each sorted sample (-1: background; :func:`pipeline.render.raster.faces_at_samples`)."""
+    fa = np.ascontiguousarray(face_at, dtype=np.int32)
+    sv = np.ascontiguousarray(screen, dtype=np.float64)
+    n, vw = fa.shape[:2]
+    b = samples.bg_joint.shape[-1]
+    out = np.empty((n, vw, 3, b, b), np.int64)
+    r = samples.rows
+    _mi_joint_kernel(fa, sv, np.ascontiguousarray(faces, dtype=np.int64),
+                     np.ascontiguousarray(colours, dtype=np.float64), r.sample_x, r.sample_y, r.counts,
+                     samples.obs_bins, samples.bg_bins, samples.bg_joint, samples.lo, samples.scale, b, out)
+    return out
+
+
+def parzen_kernel(sigma: float) -> np.ndarray:
+    """The 1-D Gaussian window of :func:`scipy.ndimage.gaussian_filter` (radius ``int(4 sigma + 0.5)``)."""
+    r = int(4.0 * float(sigma) + 0.5)
+    x = np.arange(-r, r + 1, dtype=np.float64)
+    k = np.exp(-0.5 * (x / sigma) ** 2)
+    return k / k.sum()
+
+
+@nb.njit(cache=True, parallel=True)
+def _mi_energy_kernel(joints, kernel, weights, out):  # pragma: no cover - numba
+    n, nch, b = joints.shape[0], joints.shape[1], joints.shape[2]
+    r = kernel.shape[0] // 2
+    for i in nb.prange(n):
+        tmp = np.empty((b, b))
+        sm = np.empty((b, b))
+        px = np.empty(b)
+        py = np.empty(b)
+        e = 0.0
+        for c in range(nch):
+            if weights[c] == 0.0:
+                continue
+            j = joints[i, c]
+            # separable Parzen smoothing, zero outside the histogram (gaussian_filter, mode="constant")
+            for u in range(b):
+                for v in range(b):
+                    acc = 0.0
+                    for t in range(-r, r + 1):
+                        vv = v + t
+                        if 0 <= vv < b:
+                            acc += kernel[t + r] * j[u, vv]
+                    tmp[u, v] = acc
+            total = 0.0
+            for u in range(b):
+                for v in range(b):
+                    acc = 0.0
+                    for t in range(-r, r + 1):
+                        uu = u + t
+                        if 0 <= uu < b:
+                            acc += kernel[t + r] * tmp[uu, v]
+                    sm[u, v] = acc
+                    total += acc
+            if total <= 0.0:
+                continue
+            for u in range(b):
+                px[u] = 0.0
+                py[u] = 0.0
+            for u in range(b):
+                for v in range(b):
+                    p = sm[u, v] / total
+                    sm[u, v] = p
+                    px[u] += p
+                    py[v] += p
+            # sum p log(p / (px py)) = sum p log p - sum px log px - sum py log py (the marginals
+            # are the sums of p, and cells with p = 0 add nothing to any of the three)
+            mi = 0.0
+            for u in range(b):
+                for v in range(b):
+                    p = sm[u, v]
+                    if p > 0.0:
+                        mi += p * np.log(p)
+            for u in range(b):
+                if px[u] > 0.0:
+                    mi -= px[u] * np.log(px[u])
+                if py[u] > 0.0:
+                    mi -= py[u] * np.log(py[u])
+            e -= weights[c] * mi
+        out[i] = e
+
+
+def mi_energy_from_joints(joints: np.ndarray, config: MIConfig | None = None) -> np.ndarray:
+    """Eq. 6.3.2 from joint histograms ``(..., 3, B, B)``: ``-(k_L MI_L + k_a MI_a + k_b MI_b)``.
+
+    Compiled, one histogram per thread; the same numbers as :func:`_mi_from_joint` per channel (the
+    Parzen window of scipy's ``gaussian_filter``; tested)."""
+    config = config or MIConfig()
+    j = np.asarray(joints)
+    lead = j.shape[:-3]
+    flat = np.ascontiguousarray(j.reshape((-1,) + j.shape[-3:]), dtype=np.float64)
+    kernel = parzen_kernel(config.sigma) if config.sigma > 0 else np.ones(1)
+    out = np.empty(flat.shape[0])
+    _mi_energy_kernel(flat, kernel, np.asarray(config.weights, dtype=np.float64), out)
+    return out.reshape(lead)

@@ -575,10 +575,17 @@ def nearest_at_samples(xs, lo, hi, xl, xr, w0, w1, w2, s0, s1, s2, iz0, iz1, iz2
     same 1/z and the same tie rule (the face drawn first stays), into ``fb`` (face, -1 = none yet)
     and ``zbuf`` (1/z).
     """
-    for k in range(lo, hi):
+    # the first sample at or right of xl by bisection: a dense sample set (a whole box of pixels, as
+    # MI's) has a row's worth of samples left of a small triangle's span
+    a, b = lo, hi
+    while a < b:
+        m = (a + b) >> 1
+        if xs[m] < xl:
+            a = m + 1
+        else:
+            b = m
+    for k in range(a, hi):
         x = xs[k]
-        if x < xl:
-            continue
         if x > xr:
             break
         d = x - xl
@@ -682,6 +689,33 @@ def sample_rows(pixels: Sequence[object], size: Sequence[int]) -> SampleRows:
         row_ptr[v] = np.searchsorted(sp // w, np.arange(h + 1), side="left")
     counts = np.array([len(p) for p in idx], np.int64)
     return SampleRows(order, sample_x, sample_y, row_ptr, counts, (w, h))
+
+
+def subset_columns(rows: SampleRows, sub: SampleRows) -> list[np.ndarray] | None:
+    """Per view, the positions in ``rows``' sorted samples of ``sub``'s sorted samples, or ``None``
+    when ``sub`` is not a subset of ``rows`` (view by view). With it, a z-buffer taken at ``rows``
+    (:func:`faces_at_samples`) serves ``sub`` too: ``face_at[..., v, cols[v]]``."""
+    if rows.n_views != sub.n_views or tuple(rows.size) != tuple(sub.size):
+        return None
+    w = rows.size[0]
+    out = []
+    for v in range(rows.n_views):
+        a = rows.sample_y[v, : rows.counts[v]] * w + rows.sample_x[v, : rows.counts[v]]
+        b = sub.sample_y[v, : sub.counts[v]] * w + sub.sample_x[v, : sub.counts[v]]
+        pos = np.searchsorted(a, b)
+        if len(b) and (pos.max() >= len(a) or not np.array_equal(a[pos], b)):
+            return None
+        out.append(pos.astype(np.int64))
+    return out
+
+
+def gather_columns(face_at: np.ndarray, cols: Sequence[np.ndarray], width: int) -> np.ndarray:
+    """``face_at (..., Vw, S)`` at the per-view positions ``cols`` (:func:`subset_columns`), padded with -1
+    to ``width`` samples."""
+    out = np.full(face_at.shape[:-1] + (width,), -1, np.int32)
+    for v, c in enumerate(cols):
+        out[..., v, : len(c)] = face_at[..., v, c]
+    return out
 
 
 def faces_at_samples(
