@@ -169,5 +169,6 @@ def test_subset_columns_gather_the_sub_z_buffer(frame):
     fa_big = faces_at_samples(screen, scene.faces, rb, cull_backfaces=True)
     got = gather_columns(fa_big, cols, rs.sample_x.shape[1])
     assert np.array_equal(got, faces_at_samples(screen, scene.faces, rs, cull_backfaces=True))
-    other = [np.append(s, np.setdiff1d(np.arange(SIZE[0] * SIZE[1]), b)[:1]) for s, b in zip(small, big)]
+    outside = [np.setdiff1d(np.arange(SIZE[0] * SIZE[1]), b)[:1] for b in big]
+    other = [np.append(s, o) for s, o in zip(small, outside, strict=True)]
     assert subset_columns(rb, sample_rows(other, SIZE)) is None  # a pixel outside the big set

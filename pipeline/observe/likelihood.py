@@ -281,7 +281,8 @@ class MutualInformationLikelihood(_Synthesising):
         self.samples = mi_samples(self._obs_flat, self._bg_flat, self.pixels, obs.size, self.config)
 
     def energy_from_screen(self, screen: np.ndarray) -> np.ndarray:
-        fa = faces_at_samples(screen, self.scene.faces, self.samples.rows, cull_backfaces=self.scene.cull_backfaces)
+        fa = faces_at_samples(screen, self.scene.faces, self.samples.rows,
+                              cull_backfaces=self.scene.cull_backfaces)
         return self.energy_from_faces(screen, fa)
 
     def energy_from_faces(self, screen: np.ndarray, face_at: np.ndarray) -> np.ndarray:

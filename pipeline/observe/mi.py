@@ -194,7 +194,8 @@ class MISamples:
     scale: np.ndarray
 
 
-def mi_samples(observed: np.ndarray, background: np.ndarray, pixels, size, config: MIConfig | None = None) -> MISamples:
+def mi_samples(observed: np.ndarray, background: np.ndarray, pixels, size,
+               config: MIConfig | None = None) -> MISamples:
     """Bin a frame's observation and background at each view's pixels, once per frame.
 
     ``observed``, ``background``: (Vw, H*W, 3) or (Vw, H, W, 3) Lab; ``pixels``: per view, flat
@@ -209,8 +210,8 @@ def mi_samples(observed: np.ndarray, background: np.ndarray, pixels, size, confi
     obs = np.asarray(observed, dtype=np.float64).reshape(vw, -1, 3)
     bg = np.asarray(background, dtype=np.float64).reshape(vw, -1, 3)
     if obs.shape[1] != w * h or bg.shape[1] != w * h:
-        raise InputError(f"expected {vw} Lab images of {w}x{h}, got {np.shape(observed)} / {np.shape(background)}",
-                         field="observed")
+        raise InputError(f"expected {vw} Lab images of {w}x{h}, got {np.shape(observed)} / "
+                         f"{np.shape(background)}", field="observed")
     b = config.bins
     smax = rows.sample_x.shape[1]
     ob = np.zeros((vw, smax, 3), np.int64)
@@ -243,7 +244,8 @@ def _mi_joint_kernel(face_at, sv, faces, colours, sample_x, sample_y, counts, ob
             if f < 0:
                 continue
             i0, i1, i2 = faces[f, 0], faces[f, 1], faces[f, 2]
-            q0, q1, q2, qs = perspective_weights(svi, i0, i1, i2, float(sample_x[v, s]), float(sample_y[v, s]))
+            q0, q1, q2, qs = perspective_weights(svi, i0, i1, i2, float(sample_x[v, s]),
+                                                 float(sample_y[v, s]))
             for c in range(nch):
                 val = (q0 * colours[i0, c] + q1 * colours[i1, c] + q2 * colours[i2, c]) / qs
                 q = np.floor((val - lo[c]) * scale[c])  # the binning of _bin
