@@ -3,8 +3,9 @@
 #            [--work WORK] [--json MERGED.json] > table.md
 """The README's likelihood table (issue 16 item 2) from ``mocap bench track --json`` results: per
 configuration MPJPE mean +- std (max) on each session, the mean over the sessions, the frames over
-60 mm, the wall-clock seconds per frame and its ratio to ``cmaes_silhouette`` (the cheapest
-configuration) of the same series. A later file overrides an earlier one for the same configuration.
+60 mm, the evaluations per frame (the budget plus the drift searches: the cost that a shared,
+loaded machine does not disturb), the wall-clock seconds per frame and its ratio to
+``cmaes_silhouette`` (the cheapest configuration) of the same series. A later file overrides an earlier one for the same configuration.
 
 A run stopped before its end wrote no JSON: give its printed log instead (``RUN.log``, the rows
 ``mocap bench track`` prints per session) and ``--work`` (its ``--work``), whose
@@ -82,8 +83,8 @@ def main() -> None:
                       key=lambda s: (s.startswith("jumps"), s))  # fmt: skip
     base = configs.get(BASELINE, {}).get("s_per_frame")
     print("| optimiser | likelihood | " + " | ".join(sessions)
-          + " | mean | frames > 60 mm | s / frame | x silhouette |")  # fmt: skip
-    print("|---" * (len(sessions) + 6) + "|")
+          + " | mean | frames > 60 mm | evals / frame | s / frame | x silhouette |")  # fmt: skip
+    print("|---" * (len(sessions) + 7) + "|")
     order = list(LABELS)
 
     def key(n: str) -> tuple:
@@ -94,7 +95,7 @@ def main() -> None:
         rec = configs[name]
         opt, lik = name.split("_", 1)
         per = {r["session"].split("_cycles")[0]: r for r in rec["per_session"]}
-        cells, means, over = [], [], 0
+        cells, means, over, evals = [], [], 0, []
         for s in sessions:
             r = per.get(s)
             if r is None or r.get("mpjpe_mean_mm") is None:
@@ -102,13 +103,16 @@ def main() -> None:
                 continue
             cells.append(f"{r['mpjpe_mean_mm']:.1f} +- {r['mpjpe_std_mm']:.1f} ({r['mpjpe_max_mm']:.0f})")
             means.append(r["mpjpe_mean_mm"])
+            if r.get("evals_per_frame"):
+                evals.append(r["evals_per_frame"])
             over += int(np.sum(np.asarray(r.get("per_frame_mm") or []) > 60.0))
         mean = f"**{np.mean(means):.1f}**" if len(means) == len(sessions) else f"({np.mean(means):.1f})"
         spf = rec["s_per_frame"]
         ratio = f"{spf / base:.2f}" if base else "-"
         optimiser = {"cmaes": "CMA-ES (Alg. 8)", "cma": "CMA-Annealing (Alg. 9)", "apf": "APF (Alg. 5)"}[opt]
+        ev = f"{np.mean(evals):.0f}" if evals else "-"
         print(f"| {optimiser} | {LABELS.get(lik, lik)} | " + " | ".join(cells)
-              + f" | {mean} | {over} | {spf:.2f} | {ratio} |")  # fmt: skip
+              + f" | {mean} | {over} | {ev} | {spf:.2f} | {ratio} |")  # fmt: skip
 
 
 if __name__ == "__main__":
