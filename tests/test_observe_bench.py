@@ -13,7 +13,7 @@ def test_bench_likelihood_tiny(tmp_path, capsys):
     rec = json.loads(out.read_text())
     names = [c["likelihood"] for c in rec["cases"]]
     assert names == ["xor", "silhouette", "colour", "ciede2000", "mi", "gradual", "compressive",
-                     "compressive-sparse"]
+                     "compressive-dct"]
     base = rec["cases"][0]
     assert base["ratio_vs_xor"] == 1.0
     for c in rec["cases"]:

@@ -158,3 +158,41 @@ def test_sparse_pairs_path_matches_dense():
     np.testing.assert_allclose(phi.apply_pairs(idx, val), phi(cs.pairs_to_dense(idx, val, n)), atol=1e-9)
     empty_idx, empty_val = cs.haar_k_sparse_pairs(np.zeros((1, 20, 20)), 5)
     assert not empty_val.any()
+
+
+def _unfused(d, k, phi, y_obs):
+    """The two-step reference of the fused kernel: pairs, measurement, eq. 7.3.4 per view."""
+    y = phi.apply_pairs(*cs.haar_k_sparse_pairs(d, k))
+    return np.stack([cs.compressive_energy(y_obs[v], y[:, v]) for v in range(d.shape[1])], axis=1)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_fused_sparse_energy_matches_unfused(dtype):
+    rng = np.random.default_rng(11)
+    n_img, vw, h, w = 5, 3, 60, 90
+    d = np.zeros((n_img, vw, h, w), dtype)
+    for i in range(n_img):  # boxes of different sizes and places, one image empty
+        if i == 2:
+            continue
+        y0, x0 = rng.integers(0, 30, 2)
+        d[i, :, y0 : y0 + 25, x0 : x0 + 40] = rng.standard_normal((vw, 25, 40))
+    n = cs.haar_coefficients(d[0, 0]).shape[-1]
+    obs = np.zeros((vw, h, w))
+    obs[:, 10:50, 20:70] = rng.standard_normal((vw, 40, 50))
+    for k, m in ((7, 40), (300, 900), (10**5, 2000)):  # K below, near and above the non-zeros
+        k = min(k, n)
+        phi = cs.SparseSignMeasurement(m, n, rng)
+        y_obs = phi.apply_pairs(*cs.haar_k_sparse_pairs(obs, k))
+        ref = _unfused(d, k, phi, y_obs)
+        np.testing.assert_allclose(cs.fused_sparse_energy(d, k, phi, y_obs), ref, rtol=1e-12, atol=1e-14)
+        # the model-over-sentinel form: difference against the background where covered
+        bg = rng.uniform(0, 100, (vw, h, w)).astype(dtype)
+        cover = d != 0
+        img = np.where(cover, d + bg, dtype(-1000.0)).astype(dtype)
+        diff = np.where(img > -500.0, img - bg[None], dtype(0.0))
+        got = cs.fused_sparse_energy(img, k, phi, y_obs, background=bg, cover=-500.0)
+        np.testing.assert_allclose(got, _unfused(diff, k, phi, y_obs), rtol=1e-12, atol=1e-14)
+    with pytest.raises(InputError, match="phi"):
+        cs.fused_sparse_energy(np.zeros((1, vw, 300, 300)), 5, phi, y_obs)  # 512 x 512 padded
+    with pytest.raises(InputError, match="y_obs"):
+        cs.fused_sparse_energy(d, 5, phi, y_obs[:2])

@@ -197,3 +197,25 @@ def test_make_likelihood_layers(frame):
     assert single.schedule.layers == 4
     with pytest.raises(InputError, match="layers"):
         L.make_likelihood("silhouette", obs, scene, layers=0)
+
+
+def test_compressive_fused_sparse_path_matches_unfused(frame, monkeypatch):
+    scene, obs, true = frame
+    poses = true + np.random.default_rng(4).normal(0, 0.04, (6, 6))
+    for cls in (L.CompressiveLikelihood, L.CompressiveSingleLevel):
+        lik = cls(obs, scene, measurement="sparse")
+        for layer in (0, 9):
+            lik.set_layer(layer)
+            fused = lik(poses)
+            with monkeypatch.context() as mp:  # the unfused reference: pairs, apply_pairs, eq. 7.3.4
+                mp.setattr(L.cs, "fused_sparse_energy", lambda d, k, phi, y_obs, background=None,
+                           cover=0.0: _unfused_energy(d, k, phi, y_obs, background, cover))
+                ref = lik(poses)
+            np.testing.assert_allclose(fused, ref, rtol=1e-12, err_msg=f"{cls.name} layer {layer}")
+            assert fused.min() < fused.max()
+
+
+def _unfused_energy(img, k, phi, y_obs, background, cover):
+    d = img if background is None else np.where(img > cover, img - background[None], np.float32(0.0))
+    y = phi.apply_pairs(*L.cs.haar_k_sparse_pairs(d, k))
+    return np.stack([L.cs.compressive_energy(y_obs[v], y[:, v]) for v in range(d.shape[1])], axis=1)

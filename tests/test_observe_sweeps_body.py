@@ -38,7 +38,7 @@ def body_frame(body_scene):
         "mi": L.MutualInformationLikelihood(obs, scene),
         "gradual": L.GradualSampling(obs, scene),
         "compressive": L.CompressiveLikelihood(obs, scene),
-        "compressive-sparse": L.CompressiveLikelihood(obs, scene, measurement="sparse"),
+        "compressive-dct": L.CompressiveLikelihood(obs, scene, measurement="dct"),
     }
     return scene, obs, true, liks
 

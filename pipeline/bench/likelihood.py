@@ -8,8 +8,8 @@ evaluations (poses x views) per second, and the share of the image's pixels it t
 
 - gradual sampling: its sample sets, at the first and the last annealing layer (timed at both);
 - compressive: measurements ``M`` per pixel (and ``K`` per pixel in the JSON), at the first and the
-  last layer (timed at both), with the default measurement (QR'd Gaussian when small, else the
-  random-sign DCT) and with the sparse JL one (``compressive-sparse``);
+  last layer (timed at both), with the default measurement (the sparse JL one, fused with the
+  transform) and with the random-sign DCT (``compressive-dct``);
 - CIEDE2000 / MI: their sampled pixels; the others: every pixel.
 """
 
@@ -80,7 +80,7 @@ def _likelihoods(scene, obs, n_pixels: int):
         "mi": lambda: L.MutualInformationLikelihood(obs, scene, n_samples=n_samples),
         "gradual": lambda: L.GradualSampling(obs, scene),
         "compressive": lambda: L.CompressiveLikelihood(obs, scene),
-        "compressive-sparse": lambda: L.CompressiveLikelihood(obs, scene, measurement="sparse"),
+        "compressive-dct": lambda: L.CompressiveLikelihood(obs, scene, measurement="dct"),
     }
 
 

@@ -209,103 +209,131 @@ def haar_k_sparse(images: np.ndarray, k: int, levels: int = LEVELS) -> np.ndarra
     return out.reshape(lead + (hp * wp,))
 
 
-@nb.njit(cache=True, parallel=True)
-def _haar_pairs_kernel(images, hp, wp, levels, k, out_idx, out_val):  # pragma: no cover - numba
-    n, h, w = images.shape
+@nb.njit(cache=True, inline="always")
+def _haar_pairs_one(im, bg, cov, hp, wp, levels, k, out_idx, out_val):  # pragma: no cover - numba
+    """The K largest Haar coefficients of one image as (index, value) pairs; returns how many.
+
+    ``im (H, W)``; with ``bg (H, W)`` (non-empty) the image is the difference ``im - bg`` where
+    ``im > cov`` and 0 elsewhere (a model rendered over a sentinel, minus the background), else
+    ``im`` itself. Unused slots of ``out_idx`` / ``out_val`` are set to 0, 0.
+    """
+    h, w = im.shape
+    diff = bg.shape[0] > 0
     hl = hp >> levels
     wl = wp >> levels
-    for i in nb.prange(n):
-        for j in range(k):
-            out_idx[i, j] = 0
-            out_val[i, j] = 0.0
-        y0, y1, x0, x1 = h, 0, w, 0
-        for y in range(h):
-            for x in range(w):
-                if images[i, y, x] != 0.0:
-                    y0 = min(y0, y)
-                    y1 = max(y1, y + 1)
-                    x0 = min(x0, x)
-                    x1 = max(x1, x + 1)
-        if y1 == 0:
-            continue
-        ry0, ry1 = y0 - (y0 & 1), ((y1 + 1) // 2) * 2
-        rx0, rx1 = x0 - (x0 & 1), ((x1 + 1) // 2) * 2
-        a = np.empty((hp, wp))
-        for y in range(ry0, ry1):
-            for x in range(rx0, rx1):
-                a[y, x] = images[i, y, x] if (y < h and x < w) else 0.0
-        cap = 4 * (ry1 - ry0 + 2 * levels) * (rx1 - rx0 + 2 * levels) + 16
-        cidx = np.empty(cap, np.int64)
-        cval = np.empty(cap)
-        c = 0
-        off = hl * wl
-        offs = np.empty(levels + 1, np.int64)
-        for lev in range(levels, 0, -1):
-            offs[lev] = off
-            off += 3 * (hp >> lev) * (wp >> lev)
-        for lev in range(1, levels + 1):
-            sw = wp >> lev
-            size = (hp >> lev) * sw
-            base = offs[lev]
-            ny0, ny1, nx0, nx1 = ry0 // 2, ry1 // 2, rx0 // 2, rx1 // 2
+    for j in range(k):
+        out_idx[j] = 0
+        out_val[j] = 0.0
+    # bounding box of the non-zero pixels: difference images are zero off the body, and every
+    # coefficient whose support misses the box is zero, so only the box is transformed
+    y0, y1, x0, x1 = h, 0, w, 0
+    for y in range(h):
+        for x in range(w):
+            if diff:
+                nz = im[y, x] > cov and im[y, x] - bg[y, x] != 0.0
+            else:
+                nz = im[y, x] != 0.0
+            if nz:
+                y0 = min(y0, y)
+                y1 = max(y1, y + 1)
+                x0 = min(x0, x)
+                x1 = max(x1, x + 1)
+    if y1 == 0:
+        return 0
+    ry0, ry1 = y0 - (y0 & 1), ((y1 + 1) // 2) * 2
+    rx0, rx1 = x0 - (x0 & 1), ((x1 + 1) // 2) * 2
+    a = np.empty((ry1, rx1))  # only the box [ry0, ry1) x [rx0, rx1) is ever read or written
+    for y in range(ry0, ry1):
+        for x in range(rx0, rx1):
+            v = 0.0
+            if y < h and x < w:
+                if not diff:
+                    v = im[y, x]
+                elif im[y, x] > cov:
+                    v = im[y, x] - bg[y, x]
+            a[y, x] = v
+    cap = 4 * (ry1 - ry0 + 2 * levels) * (rx1 - rx0 + 2 * levels) + 16
+    cidx = np.empty(cap, np.int64)
+    cval = np.empty(cap)
+    c = 0
+    off = hl * wl
+    offs = np.empty(levels + 1, np.int64)
+    for lev in range(levels, 0, -1):
+        offs[lev] = off
+        off += 3 * (hp >> lev) * (wp >> lev)
+    for lev in range(1, levels + 1):
+        sw = wp >> lev
+        size = (hp >> lev) * sw
+        base = offs[lev]
+        ny0, ny1, nx0, nx1 = ry0 // 2, ry1 // 2, rx0 // 2, rx1 // 2
+        for y in range(ny0, ny1):
+            for x in range(nx0, nx1):
+                p00 = a[2 * y, 2 * x]
+                p01 = a[2 * y, 2 * x + 1]
+                p10 = a[2 * y + 1, 2 * x]
+                p11 = a[2 * y + 1, 2 * x + 1]
+                j = y * sw + x
+                v = 0.5 * (p00 + p01 - p10 - p11)  # cH
+                if v != 0.0:
+                    cidx[c] = base + j
+                    cval[c] = v
+                    c += 1
+                v = 0.5 * (p00 - p01 + p10 - p11)  # cV
+                if v != 0.0:
+                    cidx[c] = base + size + j
+                    cval[c] = v
+                    c += 1
+                v = 0.5 * (p00 - p01 - p10 + p11)  # cD
+                if v != 0.0:
+                    cidx[c] = base + 2 * size + j
+                    cval[c] = v
+                    c += 1
+                a[y, x] = 0.5 * (p00 + p01 + p10 + p11)  # cA, in place (read before written)
+        if lev == levels:
             for y in range(ny0, ny1):
                 for x in range(nx0, nx1):
-                    p00 = a[2 * y, 2 * x]
-                    p01 = a[2 * y, 2 * x + 1]
-                    p10 = a[2 * y + 1, 2 * x]
-                    p11 = a[2 * y + 1, 2 * x + 1]
-                    j = y * sw + x
-                    v = 0.5 * (p00 + p01 - p10 - p11)
-                    if v != 0.0:
-                        cidx[c] = base + j
-                        cval[c] = v
+                    if a[y, x] != 0.0:
+                        cidx[c] = y * wl + x
+                        cval[c] = a[y, x]
                         c += 1
-                    v = 0.5 * (p00 - p01 + p10 - p11)
-                    if v != 0.0:
-                        cidx[c] = base + size + j
-                        cval[c] = v
-                        c += 1
-                    v = 0.5 * (p00 - p01 - p10 + p11)
-                    if v != 0.0:
-                        cidx[c] = base + 2 * size + j
-                        cval[c] = v
-                        c += 1
-                    a[y, x] = 0.5 * (p00 + p01 + p10 + p11)
-            if lev == levels:
-                for y in range(ny0, ny1):
-                    for x in range(nx0, nx1):
-                        if a[y, x] != 0.0:
-                            cidx[c] = y * wl + x
-                            cval[c] = a[y, x]
-                            c += 1
-                break
-            ry0, ry1 = ny0 - (ny0 & 1), ((ny1 + 1) // 2) * 2
-            rx0, rx1 = nx0 - (nx0 & 1), ((nx1 + 1) // 2) * 2
-            for y in range(ry0, ry1):
-                for x in range(rx0, rx1):
-                    if y < ny0 or y >= ny1 or x < nx0 or x >= nx1:
-                        a[y, x] = 0.0
-        if c <= k:
-            for j in range(c):
-                out_idx[i, j] = cidx[j]
-                out_val[i, j] = cval[j]
-            continue
-        mags = np.abs(cval[:c])
-        thr = np.partition(mags, c - k)[c - k]
-        above = 0
+            break
+        # the next level reads an even-aligned box: zero its cells this level did not write
+        ry0, ry1 = ny0 - (ny0 & 1), ((ny1 + 1) // 2) * 2
+        rx0, rx1 = nx0 - (nx0 & 1), ((nx1 + 1) // 2) * 2
+        for y in range(ry0, ry1):
+            for x in range(rx0, rx1):
+                if y < ny0 or y >= ny1 or x < nx0 or x >= nx1:
+                    a[y, x] = 0.0
+    if c <= k:
         for j in range(c):
-            if mags[j] > thr:
-                above += 1
-        ties = k - above
-        q = 0
-        for j in range(c):
-            m = mags[j]
-            if m > thr or (m == thr and ties > 0):
-                if m == thr:
-                    ties -= 1
-                out_idx[i, q] = cidx[j]
-                out_val[i, q] = cval[j]
-                q += 1
+            out_idx[j] = cidx[j]
+            out_val[j] = cval[j]
+        return c
+    # K-sparse: keep the k largest magnitudes, the first of exactly tied ones
+    mags = np.abs(cval[:c])
+    thr = np.partition(mags, c - k)[c - k]
+    above = 0
+    for j in range(c):
+        if mags[j] > thr:
+            above += 1
+    ties = k - above
+    q = 0
+    for j in range(c):
+        m = mags[j]
+        if m > thr or (m == thr and ties > 0):
+            if m == thr:
+                ties -= 1
+            out_idx[q] = cidx[j]
+            out_val[q] = cval[j]
+            q += 1
+    return q
+
+
+@nb.njit(cache=True, parallel=True)
+def _haar_pairs_kernel(images, hp, wp, levels, k, out_idx, out_val):  # pragma: no cover - numba
+    no_bg = np.empty((0, 0), images.dtype)
+    for i in nb.prange(images.shape[0]):
+        _haar_pairs_one(images[i], no_bg, 0.0, hp, wp, levels, k, out_idx[i], out_val[i])
 
 
 def haar_k_sparse_pairs(images: np.ndarray, k: int, levels: int = LEVELS) -> tuple[np.ndarray, np.ndarray]:
@@ -508,6 +536,82 @@ class SparseSignMeasurement:
         out = np.empty((i.shape[0], self.m))
         _sparse_sign_pairs(i, v, self.rows, self.vals, self.m, out)
         return out.reshape(idx.shape[:-1] + (self.m,))
+
+
+@nb.njit(cache=True, parallel=True)
+def _fused_sparse_kernel(images, bg, cov, hp, wp, levels, k, rows, vals, y_obs, denom,
+                         out):  # pragma: no cover - numba
+    n, vw = images.shape[:2]
+    m = y_obs.shape[1]
+    s = rows.shape[1]
+    for t in nb.prange(n * vw):
+        i = t // vw
+        v = t - i * vw
+        idx = np.empty(k, np.int64)
+        val = np.empty(k)
+        c = _haar_pairs_one(images[i, v], bg[v], cov, hp, wp, levels, k, idx, val)
+        y = np.zeros(m)  # y = Phi w, accumulated column by column (as _sparse_sign_pairs)
+        for j in range(c):
+            x = val[j]
+            col = idx[j]
+            for q in range(s):
+                y[rows[col, q]] += vals[col, q] * x
+        e = 0.0
+        for q in range(m):  # eq. 7.3.4: ||y_obs - y_model||^2 / ||y_obs||^2
+            d = y[q] - y_obs[v, q]
+            e += d * d
+        out[i, v] = e / denom[v]
+
+
+def fused_sparse_energy(images: np.ndarray, k: int, phi: SparseSignMeasurement, y_obs: np.ndarray,
+                        background: np.ndarray | None = None, cover: float = 0.0,
+                        levels: int = LEVELS) -> np.ndarray:
+    """Eq. 7.3.4 of K-sparse Haar coefficients measured by a sparse JL matrix, in one compiled pass.
+
+    Equal (to float rounding) to ``compressive_energy(y_obs[v], phi.apply_pairs(*haar_k_sparse_pairs(
+    d, k))[:, v])`` per view ``v``, without the ``(n, Vw, K)`` pairs or the ``(n, Vw, M)``
+    measurements: each image is transformed on its non-zero box, its ``K`` largest coefficients are
+    measured into one length-``M`` buffer and compared with ``y_obs`` at once.
+
+    Parameters
+    ----------
+    images : (n, Vw, H, W) float32 / float64, the difference images, or with ``background`` the model
+        images rendered over a sentinel below ``cover``.
+    k : sparsity ``K >= 1``.
+    phi : the measurement (``M`` rows, ``N = Hp Wp`` columns).
+    y_obs : (Vw, M) the observed measurements.
+    background : (Vw, H, W), same dtype as ``images``: the difference is ``images - background``
+        where ``images > cover``, else 0.
+
+    Returns
+    -------
+    (n, Vw) float64 energies.
+    """
+    a = np.asarray(images)
+    if a.dtype not in (np.float32, np.float64):
+        a = a.astype(np.float64)
+    if a.ndim != 4:
+        raise InputError(f"expected (n, Vw, H, W), got shape {a.shape}", field="images")
+    if k < 1:
+        raise InputError(f"need K >= 1, got {k}", field="k")
+    n, vw, h, w = a.shape
+    hp, wp = padded_shape(h, w, levels)
+    if hp * wp != phi.n:
+        raise InputError(f"images give {hp * wp} coefficients, the measurement takes {phi.n}", field="phi")
+    y = np.ascontiguousarray(y_obs, dtype=np.float64)
+    if y.shape != (vw, phi.m):
+        raise InputError(f"expected ({vw}, {phi.m}), got {y.shape}", field="y_obs")
+    if background is None:
+        bg = np.empty((vw, 0, 0), a.dtype)
+    else:
+        bg = np.ascontiguousarray(background, dtype=a.dtype)
+        if bg.shape != (vw, h, w):
+            raise InputError(f"expected ({vw}, {h}, {w}), got {bg.shape}", field="background")
+    denom = np.maximum(np.sum(y * y, axis=1), 1e-12)
+    out = np.empty((n, vw))
+    _fused_sparse_kernel(np.ascontiguousarray(a), bg, a.dtype.type(cover), hp, wp, levels, int(k), phi.rows,
+                         phi.vals, y, denom, out)
+    return out
 
 
 MEASUREMENTS = ("auto", "gaussian", "dct", "sparse")

@@ -375,7 +375,7 @@ class CompressiveLikelihood(_Synthesising):
     name = "compressive"
 
     def __init__(self, obs: FrameObservations, scene: Scene, schedule: cs.CompressiveSchedule | None = None,
-                 channel: str = "L", measurement: str = "auto",
+                 channel: str = "L", measurement: str = "sparse",
                  rng: np.random.Generator | int | None = 0) -> None:
         super().__init__(obs, scene, None, margin=1.0, rng=rng)
         if measurement not in cs.MEASUREMENTS:
@@ -389,6 +389,9 @@ class CompressiveLikelihood(_Synthesising):
         d_obs = cs.difference_image(obs.lab, obs.background_lab, channel)  # (Vw, H, W)
         cs.difference_image(obs.lab[:1], obs.background_lab[:1], channel)  # validates the channel
         self._w_obs = cs.haar_coefficients(d_obs)  # (Vw, Nc)
+        ch = {"L": 0}.get(channel)
+        self._bg_channel = (None if ch is None else
+                            np.ascontiguousarray(obs.background_lab[..., ch], dtype=np.float32))
         self.n_coeffs = int(self._w_obs.shape[-1])
         self.set_layer(0)
 
@@ -410,25 +413,32 @@ class CompressiveLikelihood(_Synthesising):
     def energy_from_screen(self, screen: np.ndarray) -> np.ndarray:
         n, vw = screen.shape[:2]
         ch = {"L": 0}.get(self.channel)
+        fused = isinstance(self.phi, cs.SparseSignMeasurement)
         out = np.empty((n, vw))
-        chunk = max(1, 64 // vw)  # bounded memory: coefficient vectors are (chunk, Vw, Hp Wp)
+        # bounded memory: the unfused paths hold (chunk, Vw, Hp Wp) coefficient vectors, the fused
+        # one only the chunk's rendered images
+        chunk = max(1, (256 if fused else 64) // vw)
         for a in range(0, n, chunk):
             sub = screen[a : a + chunk]
             if ch is not None:  # one channel is all the difference image needs
                 img = render_colour(sub, self.scene.faces, self.scene.size,
                                     self.scene.colours[:, ch : ch + 1], background=np.array([SENTINEL_L]),
-                                    cull_backfaces=self.scene.cull_backfaces)
-                cov = img[..., 0] > SENTINEL_L / 2
-                bg = self.obs.background_lab[None, ..., ch]
-                d = np.where(cov, img[..., 0] - bg, np.float32(0.0))
+                                    cull_backfaces=self.scene.cull_backfaces)[..., 0]
+                if fused:  # the difference against the background is taken inside the kernel
+                    out[a : a + chunk] = cs.fused_sparse_energy(img, self.k, self.phi, self._y_obs,
+                                                                background=self._bg_channel,
+                                                                cover=SENTINEL_L / 2)
+                    continue
+                cov = img > SENTINEL_L / 2
+                d = np.where(cov, img - self._bg_channel[None], np.float32(0.0))
             else:
                 img, cov = self.scene.colour_images(sub)
                 syn = np.where(cov[..., None], img, self.obs.background_lab[None])
                 d = cs.difference_image(syn, self.obs.background_lab[None], self.channel)
-            if isinstance(self.phi, cs.SparseSignMeasurement):  # never builds the dense coefficients
-                y = self.phi.apply_pairs(*cs.haar_k_sparse_pairs(d, self.k))
-            else:
-                y = self.phi(cs.haar_k_sparse(d, self.k))  # (n, Vw, M)
+                if fused:
+                    out[a : a + chunk] = cs.fused_sparse_energy(d, self.k, self.phi, self._y_obs)
+                    continue
+            y = self.phi(cs.haar_k_sparse(d, self.k))  # (n, Vw, M)
             for v in range(vw):
                 out[a : a + chunk, v] = cs.compressive_energy(self._y_obs[v], y[:, v])
         return out.mean(axis=1)
