@@ -489,6 +489,20 @@ def _sparse_sign_pairs(idx, val, rows, vals, m, out):  # pragma: no cover - numb
                     out[i, rows[c, t]] += vals[c, t] * x
 
 
+@nb.njit(cache=True)
+def _repeated_rows(rows):  # pragma: no cover - numba
+    """``(n, s)`` -> ``(n,)`` bool: the columns that draw one row twice (the sort of s entries
+    and its comparisons, without the temporaries)."""
+    n, s = rows.shape
+    out = np.zeros(n, np.bool_)
+    for j in range(n):
+        for a in range(1, s):
+            for b in range(a):
+                if rows[j, a] == rows[j, b]:
+                    out[j] = True
+    return out
+
+
 class SparseSignMeasurement:
     """Sparse random sign matrix: each column has ``s`` non-zeros ``+-1/sqrt(s)`` in distinct rows.
 
@@ -509,8 +523,7 @@ class SparseSignMeasurement:
         # s distinct rows per column, drawn independently per column (duplicates redrawn)
         rows = g.integers(0, m, size=(n, s))
         for _ in range(100):
-            srt = np.sort(rows, axis=1)
-            dup = np.any(srt[:, 1:] == srt[:, :-1], axis=1) if s > 1 else np.zeros(n, bool)
+            dup = _repeated_rows(rows)
             if not dup.any():
                 break
             rows[dup] = g.integers(0, m, size=(int(dup.sum()), s))
