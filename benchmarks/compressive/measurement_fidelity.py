@@ -1,12 +1,12 @@
 """Which measurement keeps the compressive energy's ranking: DCT, sparse JL or Gaussian vs exact.
 
-On one frame of a session with ground truth, 200 poses around the true pose (0.03 rad / m noise,
-seed 0) are scored by the compressive likelihood (eq. 7.3.4) under the random-sign DCT and the
+On one frame of a session with ground truth, 200 poses around the true pose (NOISE rad / m,
+default 0.03, seed 0) are scored by the compressive likelihood (eq. 7.3.4) under the random-sign DCT and the
 sparse JL measurement (three draws of each), and by the exact coefficient distance the measurements
 approximate, ``||topK(w_obs) - topK(w_model)||^2 / ||topK(w_obs)||^2`` (mean over views). Prints the
 Spearman rank correlation with the exact energy and the median relative error per layer.
 
-    NUMBA_NUM_THREADS=1 python benchmarks/compressive/measurement_fidelity.py SESSION [FRAME]
+    NUMBA_NUM_THREADS=1 python benchmarks/compressive/measurement_fidelity.py SESSION [FRAME [NOISE]]
 """
 
 import sys
@@ -30,19 +30,20 @@ def exact_energy(lik, poses: np.ndarray) -> np.ndarray:
     screen = lik.scene.screen(poses)
     out = []
     for a in range(0, len(poses), 8):
-        img = render_colour(screen[a : a + 8], lik.scene.faces, lik.scene.size, lik.scene.colours[:, :1],
-                            background=np.array([SENTINEL_L]), cull_backfaces=lik.scene.cull_backfaces)[..., 0]
+        sc = lik.scene
+        img = render_colour(screen[a : a + 8], sc.faces, sc.size, sc.colours[:, :1],
+                            background=np.array([SENTINEL_L]), cull_backfaces=sc.cull_backfaces)[..., 0]
         d = np.where(img > SENTINEL_L / 2, img - lik._bg_channel[None], np.float32(0.0))
         w = cs.haar_k_sparse(d, lik.k)
         out.append(np.sum((w - w_obs[None]) ** 2, axis=-1) / den)
     return np.concatenate(out).mean(axis=1)
 
 
-def main(sess: str, frame: int = 5) -> None:
+def main(sess: str, frame: int = 5, noise: float = 0.03) -> None:
     session = open_session(sess)
     body = load_body(f"{sess}/gt/subject")
     pose = np.load(f"{sess}/gt/poses.npz")["poses"][frame]
-    poses = pose[None] + np.random.default_rng(0).normal(0, 0.03, (200, pose.size))
+    poses = pose[None] + np.random.default_rng(0).normal(0, noise, (200, pose.size))
     for name in ("compressive", "compressive_single"):
         cfg = TrackConfig(likelihoods=name, silhouettes="background")
         obs = Observer(session, ObservationConfig(long_side=cfg.long_side, silhouettes=cfg.silhouettes))
@@ -67,4 +68,4 @@ def main(sess: str, frame: int = 5) -> None:
 
 
 if __name__ == "__main__":
-    main(sys.argv[1], *(int(a) for a in sys.argv[2:]))
+    main(sys.argv[1], *(int(a) for a in sys.argv[2:3]), *(float(a) for a in sys.argv[3:4]))

@@ -23,7 +23,34 @@ Measurement matrices (never an unnecessary dense ``M x N`` matrix):
   ``F`` (scipy.fft), and ``M`` rows picked at random ``S`` — rows orthonormal like the QR'd Gaussian
   matrix, ``O(N log N)`` time and ``O(N)`` memory.
 - :class:`SparseSignMeasurement`: the sparse JL transform, ``s`` entries ``+-1/sqrt(s)`` per column:
-  ``O(K s)`` time on a K-sparse vector — the fastest for the likelihood's K-sparse inputs.
+  ``O(K s)`` time on a K-sparse vector — the fastest for the likelihood's K-sparse inputs, and the
+  likelihood's default. :func:`fused_sparse_energy` runs steps 2-5 for it in one compiled pass
+  per image (Haar of the non-zero box, the K largest, measured into one length-``M`` buffer, eq.
+  7.3.4), never holding ``(n, Vw, Nc)`` coefficients or ``(n, Vw, M)`` measurements.
+
+Deviation from the thesis: 7.3 measures with a random Gaussian matrix; every operator here is a
+Johnson-Lindenstrauss-preserving substitute (a dense Gaussian ``M x N`` matrix is 2-4 GiB at
+320x240). Which substitute the likelihood uses was measured, not chosen
+(``benchmarks/compressive/measurement_fidelity.py``): on frame 5 of the Cycles walk
+``walk_A_cycles_640x480_f60_s6`` (320x240, 4 views), 200 poses around the truth (0.03 noise), the
+energies under the DCT and the sparse JL matrix against the exact coefficient distance
+``||topK(w_obs) - topK(w_model)||^2 / ||topK(w_obs)||^2``, three matrix draws each:
+
+=====================  =========================  =========================
+case (K, M)            DCT: Spearman / med. rel.  sparse: Spearman / med. rel.
+=====================  =========================  =========================
+multilevel layer 0      0.9989-0.9991 / 0.5-0.7 %  0.9990-0.9994 / 0.6-0.9 %
+multilevel layer 9      0.9997-0.9998 / 0.2-0.3 %  0.9995-0.9997 / 0.3-0.6 %
+single level            0.9995-0.9996 / 0.3-0.5 %  0.9995-0.9996 / 0.3-0.7 %
+0.01 noise, layer 0     0.9967-0.9982 / 0.5-1.2 %  0.9980-0.9981 / 0.7-1.1 %
+0.01 noise, layer 9     0.9993-0.9994 / 0.3-0.4 %  0.9985-0.9992 / 0.3-0.4 %
+0.01 noise, single      0.9986-0.9990 / 0.5-0.6 %  0.9985-0.9988 / 0.2-0.6 %
+=====================  =========================  =========================
+
+Both pick the exact energy's best pose in every draw; the rankings agree equally well, the sparse
+relative error is up to ~1.5x the DCT's (still under 1 %). The sparse path is ~3x faster per
+200 x 4 batch, so it is the default (``measurement="sparse"``); ``"dct"``, ``"gaussian"`` and
+``"auto"`` stay selectable.
 
 Number of measurements (Lemma 7.3.2): we use the Johnson-Lindenstrauss form for a set of ``P`` points
 with distortion ``eps`` (Dasgupta & Gupta)::

@@ -368,8 +368,11 @@ class CompressiveLikelihood(_Synthesising):
     Per view the observed difference image (``observed - background``, Lab ``L``) is transformed,
     K-sparsified and measured once per layer; each model image (model over the background) is
     treated the same and compared by eq. 7.3.4. ``K`` and ``M`` follow :class:`CompressiveSchedule`.
-    ``measurement``: ``"auto"`` (QR'd Gaussian when small, else the random-sign DCT), ``"gaussian"``,
-    ``"dct"`` or ``"sparse"`` (sparse JL, ``O(K s)`` per image: several times faster at 320x240).
+    ``measurement``: ``"sparse"`` (the default: sparse JL, evaluated by the fused kernel
+    :func:`~pipeline.observe.compressive.fused_sparse_energy`, ~3x faster at 320x240 than the DCT
+    and as faithful to the exact coefficient distance: the figures are in
+    :mod:`pipeline.observe.compressive`), ``"dct"`` (random-sign DCT), ``"gaussian"`` (QR'd, small
+    images only) or ``"auto"`` (Gaussian when small, else the DCT).
     """
 
     name = "compressive"
