@@ -48,9 +48,12 @@ single level            0.9995-0.9996 / 0.3-0.5 %  0.9995-0.9996 / 0.3-0.7 %
 =====================  =========================  =========================
 
 Both pick the exact energy's best pose in every draw; the rankings agree equally well, the sparse
-relative error is up to ~1.5x the DCT's (still under 1 %). The sparse path is ~3x faster per
-200 x 4 batch, so it is the default (``measurement="sparse"``); ``"dct"``, ``"gaussian"`` and
-``"auto"`` stay selectable.
+relative error is up to ~1.5x the DCT's (still about 1 % at most). On the same frame the fused sparse
+path takes 0.31-0.38 s per 200 poses x 4 views against 1.69-1.86 s for the DCT (0.50 s for the
+sparse matrix before the fusion; 2-core machine, one numba thread), so it is the default
+(``measurement="sparse"``); ``"dct"``, ``"gaussian"`` and ``"auto"`` stay selectable. On this
+frame a model image has ~2500 non-zero coefficients (median), fewer than ``K`` at every layer, so
+the K-sparse step binds on the observed image only.
 
 Number of measurements (Lemma 7.3.2): we use the Johnson-Lindenstrauss form for a set of ``P`` points
 with distortion ``eps`` (Dasgupta & Gupta)::

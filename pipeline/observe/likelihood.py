@@ -369,7 +369,7 @@ class CompressiveLikelihood(_Synthesising):
     K-sparsified and measured once per layer; each model image (model over the background) is
     treated the same and compared by eq. 7.3.4. ``K`` and ``M`` follow :class:`CompressiveSchedule`.
     ``measurement``: ``"sparse"`` (the default: sparse JL, evaluated by the fused kernel
-    :func:`~pipeline.observe.compressive.fused_sparse_energy`, ~3x faster at 320x240 than the DCT
+    :func:`~pipeline.observe.compressive.fused_sparse_energy`, ~5x faster at 320x240 than the DCT
     and as faithful to the exact coefficient distance: the figures are in
     :mod:`pipeline.observe.compressive`), ``"dct"`` (random-sign DCT), ``"gaussian"`` (QR'd, small
     images only) or ``"auto"`` (Gaussian when small, else the DCT).
