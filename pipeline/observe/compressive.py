@@ -130,115 +130,6 @@ def haar_coefficients(images: np.ndarray, levels: int = LEVELS) -> np.ndarray:
     return np.concatenate(parts, axis=-1)
 
 
-@nb.njit(cache=True, parallel=True)
-def _haar_sparse_kernel(images, hp, wp, levels, k, out):  # pragma: no cover - numba
-    n, h, w = images.shape
-    hl = hp >> levels
-    wl = wp >> levels
-    for i in nb.prange(n):
-        o = out[i]
-        o[:] = 0.0
-        # bounding box of the non-zero pixels: difference images are zero off the body, and
-        # every coefficient whose support misses the box is zero, so only the box is transformed
-        y0, y1, x0, x1 = h, 0, w, 0
-        for y in range(h):
-            for x in range(w):
-                if images[i, y, x] != 0.0:
-                    y0 = min(y0, y)
-                    y1 = max(y1, y + 1)
-                    x0 = min(x0, x)
-                    x1 = max(x1, x + 1)
-        if y1 == 0:
-            continue
-        ry0, ry1 = y0 - (y0 & 1), ((y1 + 1) // 2) * 2
-        rx0, rx1 = x0 - (x0 & 1), ((x1 + 1) // 2) * 2
-        a = np.empty((hp, wp))
-        for y in range(ry0, ry1):
-            for x in range(rx0, rx1):
-                a[y, x] = images[i, y, x] if (y < h and x < w) else 0.0
-        # offsets of each level's (cH, cV, cD) blocks, coarsest first (pywt's wavedec2 order)
-        off = hl * wl
-        offs = np.empty(levels + 1, np.int64)
-        for lev in range(levels, 0, -1):
-            offs[lev] = off
-            off += 3 * (hp >> lev) * (wp >> lev)
-        for lev in range(1, levels + 1):
-            sw = wp >> lev
-            size = (hp >> lev) * sw
-            base = offs[lev]
-            ny0, ny1, nx0, nx1 = ry0 // 2, ry1 // 2, rx0 // 2, rx1 // 2
-            for y in range(ny0, ny1):
-                for x in range(nx0, nx1):
-                    p00 = a[2 * y, 2 * x]
-                    p01 = a[2 * y, 2 * x + 1]
-                    p10 = a[2 * y + 1, 2 * x]
-                    p11 = a[2 * y + 1, 2 * x + 1]
-                    j = y * sw + x
-                    o[base + j] = 0.5 * (p00 + p01 - p10 - p11)  # cH
-                    o[base + size + j] = 0.5 * (p00 - p01 + p10 - p11)  # cV
-                    o[base + 2 * size + j] = 0.5 * (p00 - p01 - p10 + p11)  # cD
-                    a[y, x] = 0.5 * (p00 + p01 + p10 + p11)  # cA, in place (read before written)
-            if lev == levels:
-                for y in range(ny0, ny1):
-                    for x in range(nx0, nx1):
-                        o[y * wl + x] = a[y, x]
-                break
-            # the next level reads an even-aligned box: zero its cells this level did not write
-            ry0, ry1 = ny0 - (ny0 & 1), ((ny1 + 1) // 2) * 2
-            rx0, rx1 = nx0 - (nx0 & 1), ((nx1 + 1) // 2) * 2
-            for y in range(ry0, ry1):
-                for x in range(rx0, rx1):
-                    if y < ny0 or y >= ny1 or x < nx0 or x >= nx1:
-                        a[y, x] = 0.0
-        if k <= 0:
-            continue
-        # K-sparse: keep the k largest magnitudes (only non-zeros are candidates)
-        nnz = 0
-        for j in range(o.shape[0]):
-            if o[j] != 0.0:
-                nnz += 1
-        if nnz <= k:
-            continue
-        mags = np.empty(nnz)
-        c = 0
-        for j in range(o.shape[0]):
-            if o[j] != 0.0:
-                mags[c] = abs(o[j])
-                c += 1
-        thr = np.partition(mags, nnz - k)[nnz - k]
-        above = 0
-        for j in range(nnz):
-            if mags[j] > thr:
-                above += 1
-        ties = k - above  # entries equal to the threshold still allowed
-        for j in range(o.shape[0]):
-            m = abs(o[j])
-            if m < thr:
-                o[j] = 0.0
-            elif m == thr:
-                if ties > 0:
-                    ties -= 1
-                else:
-                    o[j] = 0.0
-
-
-def haar_k_sparse(images: np.ndarray, k: int, levels: int = LEVELS) -> np.ndarray:
-    """``k_sparse(haar_coefficients(images), k)`` in one compiled pass (``k <= 0``: no selection).
-
-    ``images (..., H, W)`` -> ``(..., Nc)`` float64; tested equal to the two-step reference (up to
-    the choice among exactly tied magnitudes).
-    """
-    a = np.asarray(images, dtype=np.float64)
-    if a.ndim < 2:
-        raise InputError(f"expected (..., H, W), got shape {a.shape}", field="images")
-    lead = a.shape[:-2]
-    flat = np.ascontiguousarray(a.reshape((-1,) + a.shape[-2:]))
-    hp, wp = padded_shape(a.shape[-2], a.shape[-1], levels)
-    out = np.empty((flat.shape[0], hp * wp))
-    _haar_sparse_kernel(flat, hp, wp, levels, int(k), out)
-    return out.reshape(lead + (hp * wp,))
-
-
 @nb.njit(cache=True, inline="always")
 def _haar_pairs_one(im, bg, cov, hp, wp, levels, k, out_idx, out_val):  # pragma: no cover - numba
     """The K largest Haar coefficients of one image as (index, value) pairs; returns how many.
@@ -357,6 +248,39 @@ def _haar_pairs_one(im, bg, cov, hp, wp, levels, k, out_idx, out_val):  # pragma
             out_val[q] = cval[j]
             q += 1
     return q
+
+
+@nb.njit(cache=True, parallel=True)
+def _haar_sparse_kernel(images, hp, wp, levels, k, out):  # pragma: no cover - numba
+    no_bg = np.empty((0, 0), images.dtype)
+    n_coeffs = hp * wp
+    kk = n_coeffs if k <= 0 else min(k, n_coeffs)  # k <= 0: every coefficient
+    for i in nb.prange(images.shape[0]):
+        o = out[i]
+        o[:] = 0.0
+        idx = np.empty(kk, np.int64)
+        val = np.empty(kk)
+        c = _haar_pairs_one(images[i], no_bg, 0.0, hp, wp, levels, kk, idx, val)
+        for j in range(c):
+            o[idx[j]] = val[j]
+
+
+def haar_k_sparse(images: np.ndarray, k: int, levels: int = LEVELS) -> np.ndarray:
+    """``k_sparse(haar_coefficients(images), k)`` in one compiled pass (``k <= 0``: no selection).
+
+    ``images (..., H, W)`` -> ``(..., Nc)`` float64: the pairs of :func:`haar_k_sparse_pairs`
+    scattered; tested equal to the two-step reference (up to the choice among exactly tied
+    magnitudes: the first in the order the transform emits them, finest level first).
+    """
+    a = np.asarray(images, dtype=np.float64)
+    if a.ndim < 2:
+        raise InputError(f"expected (..., H, W), got shape {a.shape}", field="images")
+    lead = a.shape[:-2]
+    flat = np.ascontiguousarray(a.reshape((-1,) + a.shape[-2:]))
+    hp, wp = padded_shape(a.shape[-2], a.shape[-1], levels)
+    out = np.empty((flat.shape[0], hp * wp))
+    _haar_sparse_kernel(flat, hp, wp, levels, int(k), out)
+    return out.reshape(lead + (hp * wp,))
 
 
 @nb.njit(cache=True, parallel=True)
