@@ -107,6 +107,9 @@ def test_fast_path_equals_synthesised_images():
     assert 0.05 < (fa >= 0).mean() < 0.9  # covered and background samples both exercised
     e = lik.energy_from_screen(screen)
     assert np.allclose(e, lik.energy_reference(screen), rtol=0, atol=1e-12)
-    assert np.argmin(lik(np.vstack([true, poses]))) == 0  # the true pose shares the most information
+    e_all = lik(np.vstack([true, poses]))
+    assert np.argmin(e_all) == 0  # the true pose shares the most information
+    # shifted by the frame's MI(obs, obs): 0 where the synthesis is the observation, > 0 elsewhere
+    assert abs(e_all[0]) < 1e-9 and np.all(e_all[1:] > 1e-3)
     sub = L.MutualInformationLikelihood(obs, scene, n_samples=300)  # sampled pixels: same equality
     assert np.allclose(sub.energy_from_screen(screen), sub.energy_reference(screen), rtol=0, atol=1e-12)

@@ -268,7 +268,19 @@ class ColourDeltaE(_Synthesising):
 
 
 class MutualInformationLikelihood(_Synthesising):
-    """Eq. 6.3.2, ``-(k_L MI_L + k_a MI_a + k_b MI_b)``, on the support (or sampled) pixels."""
+    """Eq. 6.3.2, ``-(k_L MI_L + k_a MI_a + k_b MI_b)``, on the support (or sampled) pixels, plus the
+    frame's constant ``sum_c k_c MI_c(obs, obs)`` (per view, then the views' mean).
+
+    Deviation from the thesis, a constant per frame: the energy is the information the synthesised
+    image lacks against a perfect one (``MI(x, x)`` is the largest ``MI(x, .)``, the observation's
+    smoothed entropy), so it is >= 0 and 0 for a perfect synthesis, like every other term. The poses
+    of a frame are ranked and weighted the same (CMA-ES ranks; annealing weights are normalised), but
+    the tracker's drift test compares a frame's energy with a multiple of the pass's median, which
+    only means something for energies >= 0: with eq. 6.3.2 as printed the sum silhouette + CIEDE2000
+    + MI is negative, every frame passed ``E > 1.3 median`` and was searched again (10000
+    evaluations a frame instead of 2000, walk_A). The anchor's choice, which compares frames, also
+    compares what each frame's fit lacks rather than entropies that differ between frames.
+    """
 
     name = "mi"
 
@@ -279,6 +291,14 @@ class MutualInformationLikelihood(_Synthesising):
         self.config = config or MIConfig()
         # the observation binned once per frame (pipeline.observe.mi, "Fast path")
         self.samples = mi_samples(self._obs_flat, self._bg_flat, self.pixels, obs.size, self.config)
+        # per view sum_c k_c MI_c(obs, obs): the joint histogram of the observation with itself
+        self_joint = np.zeros_like(self.samples.bg_joint)
+        for v in range(obs.n_views):
+            n = int(self.samples.rows.counts[v])
+            for c in range(3):
+                q = self.samples.obs_bins[v, :n, c]
+                np.add.at(self_joint[v, c], (q, q), 1)
+        self.offset = -mi_energy_from_joints(self_joint, self.config)  # (Vw,)
 
     def energy_from_screen(self, screen: np.ndarray) -> np.ndarray:
         fa = faces_at_samples(screen, self.scene.faces, self.samples.rows,
@@ -288,7 +308,7 @@ class MutualInformationLikelihood(_Synthesising):
     def energy_from_faces(self, screen: np.ndarray, face_at: np.ndarray) -> np.ndarray:
         """MI energies from the visible faces ``(N, Vw, S_max)`` at ``self.samples.rows``."""
         joints = mi_joint_at_faces(face_at, screen, self.scene.faces, self.scene.colours, self.samples)
-        return mi_energy_from_joints(joints, self.config).mean(axis=1)
+        return (self.offset + mi_energy_from_joints(joints, self.config)).mean(axis=1)
 
     def energy_reference(self, screen: np.ndarray) -> np.ndarray:
         """The same energies from the synthesised pixels and :func:`mi_energy` (the readable path)."""
@@ -296,7 +316,7 @@ class MutualInformationLikelihood(_Synthesising):
         e = []
         for v, s in enumerate(syn):
             o = self._obs_flat[v][self.pixels[v]]
-            e.append(mi_energy(o[:, None, :], s[:, :, None, :], self.config))
+            e.append(self.offset[v] + mi_energy(o[:, None, :], s[:, :, None, :], self.config))
         return np.mean(e, axis=0)
 
 
