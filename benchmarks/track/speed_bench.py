@@ -4,7 +4,12 @@ session's true subject: one warm-up frame (compilation, first-frame set-up), the
 per checkout (PYTHONPATH) on the same machine back to back and compare the ratios. Besides the wall
 clock it records the process CPU time per frame (all threads), which a loaded machine disturbs less.
 
-Usage: speed_bench.py SESSION OUT.json LIKELIHOOD [LIKELIHOOD ...]
+Usage: speed_bench.py SESSION OUT.json [--no-recover] LIKELIHOOD [LIKELIHOOD ...]
+
+``--no-recover``: no drift search (``TrackConfig.recover``), so that every frame costs its 2000
+evaluations and the seconds compare the likelihoods alone (a tree whose drift test fires on every
+frame, as the MI energy of eq. 6.3.2 as printed made it, would otherwise pay 5x the evaluations).
+The script is the same for both trees: run this copy with PYTHONPATH at each checkout.
 """
 
 import json
@@ -18,11 +23,14 @@ from pipeline.track.run import track_session
 from pipeline.track.tracker import TrackConfig
 
 session, out = sys.argv[1], sys.argv[2]
+names = [a for a in sys.argv[3:] if a != "--no-recover"]
+recover = "--no-recover" not in sys.argv[3:]
 subject = str(Path(session) / "gt" / "subject")
 results = {}
 with tempfile.TemporaryDirectory() as tmp:
-    for lik in sys.argv[3:]:
-        cfg = TrackConfig(particles=200, layers=10, likelihoods=lik, optimiser="cmaes", long_side=320, seed=0)
+    for lik in names:
+        cfg = TrackConfig(particles=200, layers=10, likelihoods=lik, optimiser="cmaes", long_side=320, seed=0,
+                          recover=recover)
         warm, run = Path(tmp) / "warm", Path(tmp) / "run"
         for folder in (warm, run):
             shutil.rmtree(folder, ignore_errors=True)
