@@ -25,6 +25,7 @@ from pipeline.body.needle_fit import (
     PosedNeedles,
     _DiskContours,
     discrete_energy_reference,
+    discrete_energy_terms,
     fit_needles,
     huber,
     segment_energy,
@@ -223,25 +224,93 @@ def forearm_scene(skeleton):
     return needle_layout(skeleton, arm), pose, cams, masks
 
 
-def test_roi_energy_matches_the_full_image_reference(forearm_scene):
+@pytest.mark.parametrize("with_prior", [False, True])
+def test_roi_energy_matches_the_full_image_reference(forearm_scene, with_prior):
     lay, pose, cams, masks = forearm_scene
     posed = PosedNeedles(lay, pose, cams)
     L = lay.initial_lengths()
     k = lay.segment_index("l_forearm")
     sl = lay.segment_slices[k]
     cfg = NeedleFitConfig()
-    energy, count = segment_energy(posed, L, k, masks.astype(np.float64), cfg)
     rng = np.random.default_rng(4)
+    prior = L * rng.uniform(0.6, 1.5, L.size) if with_prior else None
+    energy, count = segment_energy(posed, L, k, masks.astype(np.float64), cfg, prior=prior)
     xs = [L[sl] * rng.uniform(0.7, 1.4, sl.stop - sl.start) for _ in range(4)]
     fast = np.array([energy(x) for x in xs])
     ref = []
     for x in xs:
         full = L.copy()
         full[sl] = x
-        ref.append(discrete_energy_reference(posed, full, k, masks.astype(np.float64), cfg))
+        ref.append(discrete_energy_reference(posed, full, k, masks.astype(np.float64), cfg, prior))
     assert count[0] == 4
     np.testing.assert_allclose(fast - fast[0], np.array(ref) - ref[0], atol=1e-9)
     assert len(set(np.round(fast, 6))) > 1  # the energies do differ
+
+
+def test_prior_terms_hold_the_departure_from_the_prior_shape(layout):
+    cfg = NeedleFitConfig()
+    k = layout.segment_index("torso")
+    sl = layout.segment_slices[k]
+    pairs = layout.disk_neighbours()
+    pairs = pairs[(pairs[:, 0] >= sl.start) & (pairs[:, 0] < sl.stop)] - sl.start
+    rng = np.random.default_rng(7)
+    shape = layout.initial_lengths()[sl] * rng.uniform(0.4, 1.9, sl.stop - sl.start)  # far from round
+    smooth, order = discrete_energy_terms(shape, pairs, cfg)
+    assert smooth > 0 and order > 0  # eq. 4.3.1's own terms charge an irregular shape
+    assert discrete_energy_terms(shape, pairs, cfg, prior=shape) == (0.0, 0.0)  # nothing, as the prior
+    # the same departure costs the same from any prior; a constant prior is eq. 4.3.1's terms
+    step = 0.01 * rng.standard_normal(shape.size)
+    s1, _ = discrete_energy_terms(shape + step, pairs, cfg, prior=shape)
+    s2, _ = discrete_energy_terms(np.full(shape.size, 0.1) + step, pairs, cfg)
+    assert s1 == pytest.approx(s2)
+    flat = np.full(shape.size, 0.1)
+    assert discrete_energy_terms(shape, pairs, cfg, prior=flat) == pytest.approx(
+        discrete_energy_terms(shape, pairs, cfg)
+    )
+
+
+def _sphere(centre: np.ndarray, radius: float, n_lat: int = 64, n_lon: int = 128):
+    """A closed UV sphere: (V, 3) vertices and (F, 3) triangles."""
+    th = np.linspace(0.0, np.pi, n_lat + 1)[1:-1]
+    ph = 2 * np.pi * np.arange(n_lon) / n_lon
+    ring = np.stack([np.sin(th)[:, None] * np.cos(ph), np.sin(th)[:, None] * np.sin(ph),
+                     np.cos(th)[:, None] * np.ones_like(ph)], axis=-1).reshape(-1, 3)  # fmt: skip
+    verts = centre + radius * np.concatenate([[[0, 0, 1.0]], ring, [[0, 0, -1.0]]])
+    idx = 1 + np.arange((n_lat - 1) * n_lon).reshape(n_lat - 1, n_lon)
+    nxt = np.roll(idx, -1, axis=1)
+    tris = [np.stack([np.zeros(n_lon, int), idx[0], nxt[0]], 1)]
+    for r in range(n_lat - 2):
+        tris += [np.stack([idx[r], idx[r + 1], nxt[r + 1]], 1), np.stack([idx[r], nxt[r + 1], nxt[r]], 1)]
+    tris.append(np.stack([np.full(n_lon, len(verts) - 1), nxt[-1], idx[-1]], 1))
+    return verts, np.concatenate(tris)
+
+
+def test_surface_lengths_are_where_the_needles_leave_a_sphere(layout, skeleton):
+    centre = skeleton.rest_positions[skeleton.index("Spine1")]
+    radius = 0.45
+    verts, tris = _sphere(centre, radius)
+    got = layout.surface_lengths(verts, tris)
+    # analytic: |o + t d - c| = R along each needle's ray
+    rows = np.flatnonzero(layout.gather.max(axis=1) == 1.0)
+    needle = np.argmax(layout.gather[rows], axis=1)
+    o, d = layout.vertex_origin[rows] - centre, layout.vertex_direction[rows]
+    b = np.sum(o * d, axis=1)
+    want = np.full(layout.n_needles, np.nan)
+    inside = np.sum(o * o, axis=1) < radius**2
+    want[needle[inside]] = (-b + np.sqrt(np.maximum(b**2 - np.sum(o * o, axis=1) + radius**2, 0)))[inside]
+    assert 0 < inside.sum() < layout.n_needles  # the torso inside, the feet outside
+    assert np.array_equal(np.isnan(got), np.isnan(want))  # outside the surface: NaN
+    seen = ~np.isnan(want)
+    # the triangulated sphere lies within 0.6 mm inside the true one; rays at a slant see more
+    np.testing.assert_allclose(got[seen], want[seen], atol=2e-3)
+    # prior lengths: the template's where unreadable, and held within the factor of it
+    prior = layout.prior_lengths(verts, tris, max_factor=1.5)
+    base = layout.initial_lengths()
+    out = np.isnan(want)
+    np.testing.assert_allclose(prior[out], base[out])
+    assert np.all(prior <= 1.5 * base + 1e-12) and np.all(prior >= base / 1.5 - 1e-12)
+    with pytest.raises(InputError):
+        layout.surface_lengths(verts, tris[:, :2])
 
 
 @pytest.mark.parametrize("method", ["powell", "lm"])

@@ -91,3 +91,45 @@ def test_the_capsule_torso_stands_where_makehuman_s_torso_does(small_shape_space
         assert want < -30.0, want  # the middle is in front of the joint (-Y is forwards)
         assert abs(_middle_offset_mm(made.mesh.vertices, made.skeleton, joint) - want) < 20.0
         assert abs(_middle_offset_mm(centred.mesh.vertices, centred.skeleton, joint) - want) > 30.0
+
+
+def test_the_surface_is_the_population_s_regressed_on_height(small_shape_space):
+    # the fast path (the PCA weights regressed, then mapped) against the population's bodies
+    # formed one by one and regressed vertex by vertex (a subset of the vertices)
+    space = small_shape_space
+    hp = height_proportions(space)
+    pop = space.population
+    weights, heights = np.asarray(pop["weights"]), np.asarray(pop["features"])[:, 0]
+    nb = space.n_body_vertices
+    pick = np.random.default_rng(3).choice(nb, 200, replace=False)
+    floors = np.array([np.min(space.mean[:nb, 2] + w @ space.components[:, :nb, 2]) for w in weights])
+    bodies = np.stack([space.mean[pick] + np.tensordot(w, space.components[:, pick], axes=1)
+                       for w in weights])  # fmt: skip
+    bodies[..., 2] -= floors[:, None]
+    design = np.stack([np.ones_like(heights), heights], axis=1)
+    coef, *_ = np.linalg.lstsq(design, bodies.reshape(len(heights), -1), rcond=None)
+    for h in (1.6, 1.8, 1.95):
+        verts, tris = hp.surface(h)
+        np.testing.assert_allclose(verts[pick], (coef[0] + h * coef[1]).reshape(-1, 3), atol=1e-9)
+        assert tris.shape[1] == 3 and tris.max() < len(verts)
+        assert abs(verts[:, 2].max() - h) < 0.02  # it stands as tall as the height
+    with pytest.raises(InputError):
+        hp.surface(-1.0)
+
+
+def test_needle_prior_puts_the_torso_in_front_of_the_spine(small_shape_space):
+    # the population's body read along the needles: every torso needle is read from the surface,
+    # and the front needles (-Y) are longer than the back ones at Spine1, as MakeHuman's torso is
+    from pipeline.body.needle import needle_layout
+
+    hp = height_proportions(small_shape_space)
+    sk = hp.skeleton(1.75, load_skeleton())
+    layout = needle_layout(sk)
+    verts, tris = hp.surface(1.75)
+    k = layout.segment_index("torso")
+    seg = layout.segments[k]
+    hit = layout.surface_lengths(verts, tris)[layout.segment_slices[k]].reshape(seg.n_disks, seg.n_slices)
+    assert np.all(np.isfinite(hit))
+    q = seg.n_slices // 4  # slice q points along +depth (+Y, the back), 3q along -Y (the front)
+    chest = np.argmin(np.abs(layout.disk_centres[k][:, 2] - sk.rest_positions[sk.index("Spine1"), 2]))
+    assert hit[chest, 3 * q] > hit[chest, q] + 0.04, hit[chest]

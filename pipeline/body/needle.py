@@ -315,6 +315,65 @@ class NeedleLayout:
             out.append(r.ravel())
         return np.concatenate(out)
 
+    def surface_lengths(self, vertices: np.ndarray, triangles: np.ndarray, *, chunk: int = 16) -> np.ndarray:
+        """(N,) distance along every needle from its disk centre to where it leaves a closed surface
+        (the first crossing of its ray), metres; NaN where the disk centre is outside the surface
+        (an even number of crossings) or the ray never leaves it.
+
+        ``vertices`` (V, 3) metres and ``triangles`` (F, 3) int: a closed surface in the layout's
+        rest pose (e.g. :meth:`pipeline.body.proportions.HeightProportions.surface`). Möller-Trumbore
+        ray-triangle tests, ``chunk`` needles at a time against all triangles."""
+        V = np.asarray(vertices, dtype=np.float64)
+        T = np.asarray(triangles, dtype=np.int64)
+        if V.ndim != 2 or V.shape[1] != 3 or T.ndim != 2 or T.shape[1] != 3 or T.size == 0:
+            raise InputError(f"expected (V, 3) vertices and (F, 3) triangles, got {V.shape}, {T.shape}",
+                             field="surface")  # fmt: skip
+        a = V[T[:, 0]]
+        e1, e2 = V[T[:, 1]] - a, V[T[:, 2]] - a
+        n = self.n_needles  # the needles are the first N vertices of every segment: map them
+        rows = np.flatnonzero(self.gather[:, :].max(axis=1) == 1.0)  # one-hot rows = needle vertices
+        needle_of = np.argmax(self.gather[rows], axis=1)
+        out = np.full(n, np.nan)
+        for i in range(0, len(rows), chunk):
+            r = rows[i : i + chunk]
+            o, d = self.vertex_origin[r][:, None], self.vertex_direction[r][:, None]  # (c, 1, 3)
+            p = np.cross(d, e2)  # (c, F, 3)
+            det = np.sum(e1 * p, axis=-1)
+            ok = np.abs(det) > 1e-14
+            inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+            s = o - a
+            u = np.sum(s * p, axis=-1) * inv
+            q = np.cross(s, e1)
+            v = np.sum(d * q, axis=-1) * inv
+            t = np.sum(e2 * q, axis=-1) * inv
+            # a ray through an edge or a vertex hits every triangle there (a needle in the body's
+            # plane of symmetry runs along the midline's edges): all of them, counted as one crossing
+            eps = 1e-9
+            hit = ok & (u >= -eps) & (v >= -eps) & (u + v <= 1 + eps) & (t > 0)
+            ts = np.sort(np.where(hit, t, np.inf), axis=1)
+            with np.errstate(invalid="ignore"):
+                step = np.diff(ts, axis=1) > 1e-7
+            new = np.isfinite(ts) & np.concatenate([np.ones((len(r), 1), bool), step], axis=1)
+            count = new.sum(axis=1)
+            first = ts[:, 0]
+            out[needle_of[i : i + chunk]] = np.where((count % 2 == 1) & np.isfinite(first), first, np.nan)
+        return out
+
+    def prior_lengths(
+        self, vertices: np.ndarray, triangles: np.ndarray, max_factor: float = 2.0
+    ) -> np.ndarray:
+        """(N,) lengths of a body's surface (:meth:`surface_lengths`), where a needle cannot be read
+        from it the template profile's (:meth:`initial_lengths`): a disk centre outside the surface
+        (behind the heel, past the fingers' base), and held within ``max_factor`` of the profile's
+        either way, for a needle that leaves through another part's skin (an upper arm's start inside
+        the shoulder crosses the torso)."""
+        if max_factor < 1.0:
+            raise InputError(f"must be >= 1, got {max_factor}", field="max_factor")
+        base = self.initial_lengths()
+        hit = self.surface_lengths(vertices, triangles)
+        out = np.where(np.isfinite(hit), hit, base)
+        return np.clip(out, base / max_factor, base * max_factor)
+
     def uniform_lengths(self, radii: np.ndarray) -> np.ndarray:
         """(N,) lengths with every needle of a disk equal to that disk's entry of ``radii``."""
         radii = np.asarray(radii, dtype=np.float64)

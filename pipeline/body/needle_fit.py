@@ -289,13 +289,26 @@ def _pairs_within(layout: NeedleLayout, sl: slice) -> np.ndarray:
 
 
 def discrete_energy_terms(
-    lengths: np.ndarray, pairs: np.ndarray, config: NeedleFitConfig
+    lengths: np.ndarray, pairs: np.ndarray, config: NeedleFitConfig, prior: np.ndarray | None = None
 ) -> tuple[float, float]:
-    """Smoothness and ordering-penalty terms of eq. 4.3.1 for one segment's needles (pixels)."""
-    a, b = lengths[pairs[:, 0]], lengths[pairs[:, 1]]
+    """Smoothness and ordering-penalty terms of eq. 4.3.1 for one segment's needles (pixels).
+
+    With ``prior`` (the segment's (n,) prior lengths, e.g. the population's body for the height:
+    :meth:`pipeline.body.needle.NeedleLayout.surface_lengths`) both are of the needles' departure from
+    the prior shape instead of from a round cross-section: the smoothness of ``l - p`` and the
+    ordering constraints on ``l / p`` (deviation from eq. 4.3.1: its terms pull every disk towards a
+    circle about the bone, i.e. the joints to the middle of the flesh, where MakeHuman's spine sits
+    in the back of the torso; see :func:`pipeline.track.init.fit_needle_body`)."""
+    x = lengths if prior is None else lengths - prior
+    a, b = x[pairs[:, 0]], x[pairs[:, 1]]
     smooth = config.smoothness * float(np.sum(((a - b) / config.sigma) ** 2))
-    # ordering constraints L < C'L, both directions of every adjacent pair
-    excess = np.concatenate([a - config.max_ratio * b, b - config.max_ratio * a])
+    # ordering constraints L < C'L, both directions of every adjacent pair (of L / prior with a prior)
+    a, b = lengths[pairs[:, 0]], lengths[pairs[:, 1]]
+    if prior is not None:
+        pa, pb = prior[pairs[:, 0]], prior[pairs[:, 1]]
+        excess = np.concatenate([a - config.max_ratio * b * pa / pb, b - config.max_ratio * a * pb / pa])
+    else:
+        excess = np.concatenate([a - config.max_ratio * b, b - config.max_ratio * a])
     order = config.ordering_weight * float(np.sum((np.maximum(excess, 0.0) / config.sigma) ** 2))
     return smooth, order
 
@@ -307,8 +320,10 @@ def segment_energy(
     obs: np.ndarray,
     config: NeedleFitConfig,
     projector: Projector | None = None,
+    prior: np.ndarray | None = None,
 ) -> tuple[Callable[[np.ndarray], float], list[int]]:
-    """The discrete energy eq. 4.3.1 of segment ``k``'s needles, the others fixed at ``lengths``.
+    """The discrete energy eq. 4.3.1 of segment ``k``'s needles, the others fixed at ``lengths``
+    (``prior``: (N,) prior lengths of all needles, :func:`discrete_energy_terms`).
 
     Renders only the segment (over the fixed silhouette of the others) and scores only its region of
     interest: the segment's bounding box at lengths ``min(c_max, 1.5 L + 3 cm)`` plus ``margin``, so
@@ -346,6 +361,7 @@ def segment_energy(
     valid = np.stack([_crop(np.ones((H, W)), lo[v], roi) for v in range(len(cameras))])
     shift = np.concatenate([lo, np.zeros((len(cameras), 1))], axis=1)[:, None, :]
     pairs = _pairs_within(layout, sl)
+    seg_prior = None if prior is None else np.asarray(prior, dtype=np.float64)[sl]
     A, B = posed.A[vids], posed.B[vids]
     G = layout.gather[vids][:, sl]  # a segment's vertices depend on its own needles only
     count = [0]
@@ -364,26 +380,33 @@ def segment_energy(
         valid=valid,
         pairs=pairs,
         count=count,
+        seg_prior=seg_prior,
     ) -> float:
         count[0] += 1
         verts = A + (G @ x)[:, None] * B
         sil = render_silhouette(projector(verts) - shift, seg_faces, roi, cull_backfaces=True)
         model = np.maximum(sil, oth_roi)
         e = float(np.sum(valid * (model - obs_roi) ** 2))  # eq. 4.3.1, silhouette term
-        smooth, order = discrete_energy_terms(x, pairs, config)
+        smooth, order = discrete_energy_terms(x, pairs, config, seg_prior)
         return e + smooth + order
 
     return energy, count
 
 
 def discrete_energy_reference(
-    posed: PosedNeedles, lengths: np.ndarray, k: int, obs: np.ndarray, config: NeedleFitConfig
+    posed: PosedNeedles,
+    lengths: np.ndarray,
+    k: int,
+    obs: np.ndarray,
+    config: NeedleFitConfig,
+    prior: np.ndarray | None = None,
 ) -> float:
     """Eq. 4.3.1 for segment ``k`` the slow, plain way: render the whole body into full images and sum
     the squared silhouette differences everywhere, plus the segment's smoothness and ordering terms."""
     model = posed.silhouettes(lengths).astype(np.float64)
     sl = posed.layout.segment_slices[k]
-    smooth, order = discrete_energy_terms(lengths[sl], _pairs_within(posed.layout, sl), config)
+    seg_prior = None if prior is None else np.asarray(prior, dtype=np.float64)[sl]
+    smooth, order = discrete_energy_terms(lengths[sl], _pairs_within(posed.layout, sl), config, seg_prior)
     return float(np.sum((model - obs) ** 2)) + smooth + order
 
 
@@ -412,6 +435,7 @@ def fit_discrete(
     segments: Sequence[str] | None = None,
     config: NeedleFitConfig | None = None,
     progress: Progress | None = None,
+    prior: np.ndarray | None = None,
 ) -> tuple[np.ndarray, FitInfo]:
     """Fit needle lengths by Powell's method on the discrete energy eq. 4.3.1, segment by segment.
 
@@ -426,6 +450,8 @@ def fit_discrete(
         (F, n_views, H, W) with F poses.
     segments : names of the segments to fit (default all, in layout order).
     config : :class:`NeedleFitConfig`.
+    prior : optional (N,) prior lengths: the smoothness and ordering terms then hold the departure
+        from this shape (:func:`discrete_energy_terms`).
 
     Returns
     -------
@@ -436,6 +462,8 @@ def fit_discrete(
     cameras = list(cameras)
     poses, obs = _frames(layout, pose, cameras, masks)
     L = np.clip(layout.check_lengths(lengths), config.c_min, config.c_max)
+    if prior is not None:
+        prior = np.clip(layout.check_lengths(prior, "prior"), config.c_min, config.c_max)
     posed = [PosedNeedles(layout, p, cameras) for p in poses]
     info = FitInfo("powell", segments=[layout.part_names[k] for k in _segment_ids(layout, segments)])
     info.xor_before = xor_per_view(posed[0].silhouettes(L), obs[0])
@@ -448,7 +476,8 @@ def fit_discrete(
         for k in seg_ids:
             sl = layout.segment_slices[k]
             terms = [
-                segment_energy(pf, L, k, of, config, projector) for pf, of in zip(posed, obs, strict=True)
+                segment_energy(pf, L, k, of, config, projector, prior)
+                for pf, of in zip(posed, obs, strict=True)
             ]
 
             # the mean over the frames of eq. 4.3.1 (one frame: eq. 4.3.1 itself)
@@ -656,14 +685,19 @@ def fit_needles(
     segments: Sequence[str] | None = None,
     config: NeedleFitConfig | None = None,
     progress: Progress | None = None,
+    prior: np.ndarray | None = None,
 ) -> tuple[np.ndarray, list[FitInfo]]:
     """Run the fit(s) ``method`` (``"powell"``, ``"lm"`` or ``"lm+powell"``) from ``lengths``
-    (default the layout's initial profile); returns the lengths and the per-stage infos. With (F, D)
-    poses and (F, n_views, H, W) masks the discrete fit scores all F frames (:func:`fit_discrete`);
-    the continuous one, whose correspondences belong to one pose, fits the first."""
+    (default the layout's initial profile, or ``prior`` where given: the discrete fit's smoothness
+    and ordering terms then hold the departure from it); returns the lengths and the per-stage
+    infos. With (F, D) poses and (F, n_views, H, W) masks the discrete fit scores all F frames
+    (:func:`fit_discrete`); the continuous one, whose correspondences belong to one pose, fits the first."""
     if method not in METHODS:
         raise InputError(f"method must be one of {METHODS}, not {method!r}", field="method")
-    L = layout.initial_lengths() if lengths is None else layout.check_lengths(lengths)
+    if lengths is not None:
+        L = layout.check_lengths(lengths)
+    else:
+        L = layout.initial_lengths() if prior is None else layout.check_lengths(prior, "prior")
     infos = []
     if method in ("lm", "lm+powell"):
         poses, obs = _frames(layout, pose, cameras, masks)
@@ -672,6 +706,6 @@ def fit_needles(
         infos.append(info)
     if method in ("powell", "lm+powell"):
         L, info = fit_discrete(layout, L, pose, cameras, masks, segments=segments, config=config,
-                               progress=progress)  # fmt: skip
+                               progress=progress, prior=prior)  # fmt: skip
         infos.append(info)
     return L, infos

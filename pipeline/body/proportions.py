@@ -39,6 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pipeline.body.measure import quads_to_triangles
 from pipeline.body.primitives import DEFAULT_PARTS, CapsulePart
 from pipeline.body.primitives import REFERENCE_HEIGHT as PRIMITIVE_HEIGHT
 from pipeline.body.skeleton import BodySkeleton
@@ -65,6 +66,9 @@ class HeightProportions:
     height_range: tuple[float, float]
     residual: np.ndarray
     torso_centres: dict[str, float] = field(default_factory=dict)
+    surface_intercept: np.ndarray | None = None
+    surface_slope: np.ndarray | None = None
+    surface_triangles: np.ndarray | None = None
 
     def capsule_parts(self) -> tuple[CapsulePart, ...]:
         """The capsule body's parts with the torso capsules moved forward to the torso's middle
@@ -87,6 +91,18 @@ class HeightProportions:
         if not np.isfinite(h) or h <= 0.0:
             raise InputError(f"expected a positive height, got {height!r}", field="height")
         return self.intercept + h * self.slope
+
+    def surface(self, height: float) -> tuple[np.ndarray, np.ndarray]:
+        """The population's body surface regressed on height, in the rest pose on the floor, the
+        same regression as the joints (so :meth:`skeleton` sits inside it as MakeHuman's rig sits in
+        its bodies): (V, 3) vertices, metres, and (F, 3) int triangles. ``InputError`` where the
+        shape space gave no surface."""
+        if self.surface_intercept is None or self.surface_slope is None or self.surface_triangles is None:
+            raise InputError("these proportions hold no body surface", field="surface")
+        h = float(height)
+        if not np.isfinite(h) or h <= 0.0:
+            raise InputError(f"expected a positive height, got {height!r}", field="height")
+        return self.surface_intercept + h * self.surface_slope, self.surface_triangles
 
     def skeleton(self, height: float, skeleton: BodySkeleton) -> BodySkeleton:
         """``skeleton`` with the rest positions of ``height`` for the joints named here (the others,
@@ -127,8 +143,17 @@ def height_proportions(space) -> HeightProportions:
     residual = np.sqrt(np.mean(np.sum((joints - fitted) ** 2, axis=-1), axis=0))
     j = joints.shape[1]
     centres = _torso_centres(space, weights, floor, heights, names, joints)
+    # the surface by the same least squares, without forming the (N, V, 3) population: the
+    # vertices are linear in the weights, so their regression is the weights' regressed
+    pinv = np.linalg.pinv(design)  # (2, N)
+    w_coef, f_coef = pinv @ weights, pinv @ floor  # (2, K), (2,)
+    surf = np.stack([c0 * space.mean[:nb] + np.tensordot(wc, space.components[:, :nb], axes=1)
+                     for c0, wc in zip((1.0, 0.0), w_coef, strict=True)])  # fmt: skip
+    surf[..., 2] -= f_coef[:, None]
+    tris = quads_to_triangles(space.faces).astype(np.int64)
     return HeightProportions(tuple(names), coef[0].reshape(j, 3), coef[1].reshape(j, 3),
-                             (float(heights.min()), float(heights.max())), residual, centres)  # fmt: skip
+                             (float(heights.min()), float(heights.max())), residual, centres,
+                             surf[0], surf[1], tris)  # fmt: skip
 
 
 TORSO_JOINTS = ("Hips", "Spine", "Spine1", "Neck")

@@ -989,6 +989,7 @@ def fit_needle_body(
     keypoints: SessionKeypoints | None = None,
     progress: Progress | None = None,
     snapshots: Path | None = None,
+    proportions: HeightProportions | None = None,
 ) -> NeedleInit:
     """The needle body (thesis 4.3.1) fitted with the data-driven body's stages (issue 16).
 
@@ -1007,6 +1008,18 @@ def fit_needle_body(
     and a last needle fit on the final poses. The thesis fits the needles to one frame with the pose
     known (4.4.1); with the pose estimated, one frame's errors go into the needles and back.
     ``frame``: the fitted frame (the only one when ``config.fit_shape`` is off).
+
+    ``proportions`` (MakeHuman's skeleton for the height, which ``result.body`` stands on): the
+    needles then start from the population's body for the fitted height
+    (:meth:`HeightProportions.surface`, read along every needle:
+    :meth:`~pipeline.body.needle.NeedleLayout.prior_lengths`) instead of round cross-sections, the
+    poses of round 0 are refitted on that body before any needle fit, and the fits' smoothness and
+    ordering terms hold the departure from it (:func:`pipeline.body.needle_fit.discrete_energy_terms`).
+    Silhouettes cannot tell a skeleton moved forward from a torso thicker in front: from round
+    cross-sections about the joints (MakeHuman's spine sits in the back of the torso, its middle
+    50-75 mm in front of Spine1 for the raster subjects) the fitted needle torso came out centred on
+    the spine and the tracked skeleton stood in front of the truth (raster walk: Hips 28 mm, Spine1
+    50 mm, the hip joints 20-39 mm; benchmarks/track/README.md, session 8).
     """
     rounds = config.needle_rounds
     sk = result.body.skeleton
@@ -1042,14 +1055,20 @@ def fit_needle_body(
         lik.set_layer(config.layers - 1)
         return lik
 
+    prior = None
+    if proportions is not None and proportions.surface_intercept is not None:
+        prior = layout.prior_lengths(*proportions.surface(float(result.features[0])))
+        lengths = prior
     for r in range(rounds + 1):
-        lengths, fit = fit_needles(layout, poses, cams, masks, lengths=lengths)
-        infos = fit
+        if r > 0 or prior is None:  # with a prior body, round 0 refits the poses on it first
+            lengths, fit = fit_needles(layout, poses, cams, masks, lengths=lengths, prior=prior)
+            infos = fit
         tick(f"needles round {r}")
         body = Body(sk, layout.mesh(lengths), "needle", poses[0])
         if r == rounds:
             break
-        record = {"round": r, "xor_frames": fit[-1].xor_frames or [fit[-1].xor_after], "frames": []}
+        xor_frames = (fit[-1].xor_frames or [fit[-1].xor_after]) if infos else None
+        record = {"round": r, "xor_frames": xor_frames, "prior": prior is not None, "frames": []}
         for k, f in enumerate(frames):
             lik = xor_of(body, k)
             before = float(lik(poses[k][None])[0])
@@ -1214,8 +1233,9 @@ def run_init(
         )
         needle = None
         if body == "needle":
+            props = shape.proportions if isinstance(shape, CapsuleShape) else None
             needle = fit_needle_body(observer, frame, result, config, keypoints=keypoints, progress=progress,
-                                     snapshots=snaps)  # fmt: skip
+                                     snapshots=snaps, proportions=props)  # fmt: skip
             result.pose = needle.poses[0]
             extra = {"frames": needle.frames, "rounds": needle.rounds,
                      "stages": [i.to_dict() for i in needle.infos]}  # fmt: skip
