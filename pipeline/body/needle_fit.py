@@ -7,7 +7,12 @@ Two energies, two optimisers (scipy):
   constraints ``L < C'L``, minimised by Powell's method (``scipy.optimize.minimize(method="Powell")``
   with bounds). Here ``C'`` compares every needle with its neighbours around the disk and along the
   axis: ``l_i < max_ratio * l_j`` for adjacent ``(i, j)``; Powell takes no general constraints, so
-  they enter as a quadratic penalty. The silhouette term is a pixel count of the XOR of binary
+  they enter as a quadratic penalty. With a prior shape ``p`` (``prior=``: the population's body
+  for the height, :meth:`pipeline.body.needle.NeedleLayout.prior_lengths`) the smoothness is of
+  ``l - p`` and the ordering of ``l / p`` (:func:`discrete_energy_terms`); deviation from eq. 4.3.1,
+  whose terms pull every disk towards a circle about its bone: silhouettes cannot tell a skeleton
+  moved forward from a torso thicker in front, and MakeHuman's spine sits in the back of the torso.
+  The silhouette term is a pixel count of the XOR of binary
   silhouettes (the squared difference of 0/1 images), so the energy is piecewise constant; Powell's
   derivative-free line searches cope with that. Segments are fitted one at a time (block
   coordinates), rendering only the segment over the fixed silhouette of the others and scoring only

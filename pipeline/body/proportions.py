@@ -28,6 +28,15 @@ whole skeleton forward: :meth:`HeightProportions.capsule_parts` moves the torso 
 population's mean offset (:func:`_torso_centres`). On the raster walk that lowered the tracked
 needle body's torso and leg joints from 26.9 to 23.9 mm, the mean of three seeds
 (benchmarks/track/README.md, "session 7").
+
+:meth:`HeightProportions.surface` is the population's body surface regressed on height the same way
+(the PCA weights regressed, then mapped: the vertices are linear in them), so the skeleton for a
+height sits inside it as MakeHuman's rig sits inside its bodies. The needle body starts from it and
+its fit holds the departure from it (:func:`pipeline.track.init.fit_needle_body`): read along the
+needles (:meth:`pipeline.body.needle.NeedleLayout.prior_lengths`) it gives the torso 40-60 mm more
+in front of the spine than behind, where round cross-sections about the joints gave the fitted needle
+torso a centre 5-10 mm from the spine and the tracked skeleton stood 24 mm (Hips) to 44 mm (Spine1)
+in front of the truth (benchmarks/track/README.md, "session 8").
 """
 
 from __future__ import annotations
