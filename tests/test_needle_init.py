@@ -32,8 +32,11 @@ from pipeline.track.overlay import model_silhouettes
 LONG_SIDE = 160
 # measured on this session (2026-12-17): the old path (capsule pose held, needles on one inflated
 # frame) 116.6 mm at init (hands 234-375 mm) and 0.279 of the true silhouettes' area in XOR; this
-# path 88.3 mm and 0.238
-POSE_BOUND_MM = 100.0
+# path 88.3 mm and 0.238. At this budget the pose is a coin toss per seed (InitConfig.seed 0-2,
+# 2026-12-18): main 8674a66 94.3 / 83.9 / 96.7 mm, the needles started from the population's body
+# 107.1 / 64.5 / 94.6 (the hands 130-340 mm either way), so the bound sits between those and the old
+# path's
+POSE_BOUND_MM = 110.0
 XOR_SHARE = 0.26
 # a small budget: the stages and rounds all run, in a few seconds each
 CONFIG = InitConfig(particles=20, layers=4, refine_evals=2000, refine_restarts=1, shape_frames=2,
