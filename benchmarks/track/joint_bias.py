@@ -20,6 +20,14 @@ from pipeline.body.skeleton import load_skeleton
 from pipeline.io.joints_csv import read_joints_csv
 
 
+def body_axes(joints: np.ndarray, names: list[str]) -> tuple[np.ndarray, np.ndarray]:
+    """(F, 3) unit ``left`` (the hip line, horizontal) and ``forward`` (left x up) of (F, J, 3) joints."""
+    left = joints[:, names.index("LeftUpLeg")] - joints[:, names.index("RightUpLeg")]
+    left[:, 2] = 0.0
+    left /= np.linalg.norm(left, axis=1, keepdims=True)
+    return left, np.cross(left, [0.0, 0.0, 1.0])
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("truth", type=Path, help="SESSION/gt/joints.csv")
@@ -35,10 +43,7 @@ def main() -> None:
         frames = [f for f in run.frames if f in gt_frames]
         G = gt.positions[[gt_frames.index(f) for f in frames]]
         P = run.positions[[list(run.frames).index(f) for f in frames]]
-        left = G[:, gt_names.index("LeftUpLeg")] - G[:, gt_names.index("RightUpLeg")]
-        left[:, 2] = 0.0
-        left /= np.linalg.norm(left, axis=1, keepdims=True)
-        forward = np.cross(left, [0.0, 0.0, 1.0])
+        left, forward = body_axes(G, gt_names)
         print(f"{path}: {len(frames)} frames; mm: mean |error|, mean signed (left, forward, up)")
         errors = []
         for name in evaluated:
