@@ -53,7 +53,11 @@ only moves the radii, so the joints stayed where the template puts them inside t
 lower than the rig (relative to the Hips joint), 82 mm over the 16 evaluation joints, the regression
 9 mm (7 mm at 2.00 m, 8 mm at 1.50 m), and the needle body tracked at 1.79x the data-driven body's
 MPJPE (benchmarks/track/README.md, "The needle body"). The capsule's torso is moved forward to
-the torso's middle (MakeHuman's spine joints sit in its back: ``HeightProportions.capsule_parts``).
+the torso's middle (MakeHuman's spine joints sit in its back: ``HeightProportions.capsule_parts``),
+and the needles start from the population's body for the height, read along them, the fits holding
+their departure from it: from round cross-sections the needle torso stayed centred on the spine and
+the tracked skeleton stood in front of the truth (raster walk, 20 frames, three seeds: 1.48x the
+data-driven body's MPJPE before, 0.99x after; benchmarks/track/README.md, "session 8").
 On that walk (three seeds) the needle body's torso and leg joints tracked at 24 mm (33 before,
 the data-driven body 16), its 16 joints at 1.56x the data-driven body's (1.79x before; the arms,
 32-47 mm, vary from run to run). The thesis' needle model has its skeleton given (4.4.1). Without a shape
