@@ -56,11 +56,10 @@ MPJPE (benchmarks/track/README.md, "The needle body"). The capsule's torso is mo
 the torso's middle (MakeHuman's spine joints sit in its back: ``HeightProportions.capsule_parts``),
 and the needles start from the population's body for the height, read along them, the fits holding
 their departure from it: from round cross-sections the needle torso stayed centred on the spine and
-the tracked skeleton stood in front of the truth (raster walk, 20 frames, three seeds: 1.48x the
-data-driven body's MPJPE before, 0.99x after; benchmarks/track/README.md, "session 8").
-On that walk (three seeds) the needle body's torso and leg joints tracked at 24 mm (33 before,
-the data-driven body 16), its 16 joints at 1.56x the data-driven body's (1.79x before; the arms,
-32-47 mm, vary from run to run). The thesis' needle model has its skeleton given (4.4.1). Without a shape
+the tracked skeleton stood in front of the truth. On that walk (20 frames, three seeds) the needle
+body tracked at 1.56x the data-driven body's MPJPE with MakeHuman's skeleton (1.79x before it),
+1.48x on main 8674a66, 0.99x with the prior (squat_D: 1.67x -> 0.92x; benchmarks/track/README.md,
+"session 8"). The thesis' needle model has its skeleton given (4.4.1). Without a shape
 space (not fetched) the template stays, with a log line; the capsule body of ``--body capsule``
 keeps it (its synthetic test sessions are rendered with it).
 
