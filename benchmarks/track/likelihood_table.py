@@ -42,6 +42,8 @@ def from_log(path: Path, work: Path | None) -> list[dict]:
             continue
         row = {"session": f[1], "mpjpe_mean_mm": float(f[2]), "mpjpe_std_mm": float(f[4]),
                "mpjpe_max_mm": float(f[5]), "s_per_frame": float(f[6])}  # fmt: skip
+        if len(f) > 7 and f[7].isdigit():
+            row["evals_per_frame"] = int(f[7])
         out = work / "out" / f[0] / f[1] if work is not None else None
         if out is not None and (out / "report.json").is_file():
             session = Path(json.loads((out / "report.json").read_text())["session"])
