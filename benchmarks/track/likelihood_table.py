@@ -5,7 +5,8 @@
 configuration MPJPE mean +- std (max) on each session, the mean over the sessions, the frames over
 60 mm, the evaluations per frame (the budget plus the drift searches: the cost that a shared,
 loaded machine does not disturb), the wall-clock seconds per frame and its ratio to
-``cmaes_silhouette`` (the cheapest configuration) of the same series. A later file overrides an earlier one for the same configuration.
+``cmaes_silhouette`` (the cheapest configuration) of the same series. A later file overrides an
+earlier one for the same configuration.
 
 A run stopped before its end wrote no JSON: give its printed log instead (``RUN.log``, the rows
 ``mocap bench track`` prints per session) and ``--work`` (its ``--work``), whose

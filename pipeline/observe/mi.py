@@ -280,6 +280,20 @@ def parzen_kernel(sigma: float) -> np.ndarray:
     return k / k.sum()
 
 
+@nb.njit(cache=True)
+def _convolve_rows(src, kernel, r, out):  # pragma: no cover - numba
+    """``out[u] = src[u] * kernel`` along each row, zero outside (``mode="constant"``)."""
+    b = src.shape[1]
+    for u in range(src.shape[0]):
+        for v in range(b):
+            acc = 0.0
+            for t in range(-r, r + 1):
+                vv = v + t
+                if 0 <= vv < b:
+                    acc += kernel[t + r] * src[u, vv]
+            out[u, v] = acc
+
+
 @nb.njit(cache=True, parallel=True)
 def _mi_energy_kernel(joints, kernel, weights, out):  # pragma: no cover - numba
     n, nch, b = joints.shape[0], joints.shape[1], joints.shape[2]
@@ -293,26 +307,10 @@ def _mi_energy_kernel(joints, kernel, weights, out):  # pragma: no cover - numba
         for c in range(nch):
             if weights[c] == 0.0:
                 continue
-            j = joints[i, c]
             # separable Parzen smoothing, zero outside the histogram (gaussian_filter, mode="constant")
-            for u in range(b):
-                for v in range(b):
-                    acc = 0.0
-                    for t in range(-r, r + 1):
-                        vv = v + t
-                        if 0 <= vv < b:
-                            acc += kernel[t + r] * j[u, vv]
-                    tmp[u, v] = acc
-            total = 0.0
-            for u in range(b):
-                for v in range(b):
-                    acc = 0.0
-                    for t in range(-r, r + 1):
-                        uu = u + t
-                        if 0 <= uu < b:
-                            acc += kernel[t + r] * tmp[uu, v]
-                    sm[u, v] = acc
-                    total += acc
+            _convolve_rows(joints[i, c], kernel, r, tmp)
+            _convolve_rows(tmp.T, kernel, r, sm.T)
+            total = sm.sum()
             if total <= 0.0:
                 continue
             for u in range(b):
