@@ -291,14 +291,8 @@ class MutualInformationLikelihood(_Synthesising):
         self.config = config or MIConfig()
         # the observation binned once per frame (pipeline.observe.mi, "Fast path")
         self.samples = mi_samples(self._obs_flat, self._bg_flat, self.pixels, obs.size, self.config)
-        # per view sum_c k_c MI_c(obs, obs): the joint histogram of the observation with itself
-        self_joint = np.zeros_like(self.samples.bg_joint)
-        for v in range(obs.n_views):
-            n = int(self.samples.rows.counts[v])
-            for c in range(3):
-                q = self.samples.obs_bins[v, :n, c]
-                np.add.at(self_joint[v, c], (q, q), 1)
-        self.offset = -mi_energy_from_joints(self_joint, self.config)  # (Vw,)
+        # per view sum_c k_c MI_c(obs, obs), the energy's floor moved to 0
+        self.offset = -mi_energy_from_joints(self.samples.obs_joint, self.config)  # (Vw,)
 
     def energy_from_screen(self, screen: np.ndarray) -> np.ndarray:
         fa = faces_at_samples(screen, self.scene.faces, self.samples.rows,

@@ -16,14 +16,15 @@ the bins), and it drops as the synthesised image is shifted away from alignment.
 
 Channel ranges: ``L`` in [0, 100], ``a`` and ``b`` in [-110, 110] by default.
 
-Fast path (:class:`MISamples`, :func:`mi_energy_at_faces`): the tracker evaluates hundreds of poses
-per layer against one observation. Everything about the observation is binned once per frame: the
-observed value's bin at each pixel, the background's bin there, and the joint histogram of a render
-that covers nothing (observed against background). A pose's joint histogram is that one with each
-covered pixel moved from its (observed, background) cell to its (observed, model) cell, so the work
-per pose follows the pixels the model covers, and the model's colour there is interpolated from the
-visible face straight into the histogram (no synthesised image). The counts are those of
-:func:`mi_energy` on the synthesised image, exactly (tested).
+Fast path (:func:`mi_samples`, :func:`mi_joint_at_faces`, :func:`mi_energy_from_joints`): the
+tracker evaluates hundreds of poses per layer against one observation. Everything about the
+observation is binned once per frame: the observed value's bin at each pixel, the background's bin
+there, and the joint histogram of a render that covers nothing (observed against background). A
+pose's joint histogram is that one with each covered pixel moved from its (observed, background)
+cell to its (observed, model) cell, so the work per pose follows the pixels the model covers, and
+the model's colour there is interpolated from the visible face straight into the histogram (no
+synthesised image). The counts are those of :func:`mi_energy` on the synthesised image, exactly
+(tested).
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ import numpy as np
 from scipy import ndimage
 
 from pipeline.core.errors import InputError
+from pipeline.render.raster import sample_rows
 from pipeline.render.scene import perspective_weights
 
 log = logging.getLogger(__name__)
@@ -182,14 +184,16 @@ class MISamples:
 
     ``obs_bins`` / ``bg_bins``: (Vw, S_max, 3) int64 bins of the observed / background values at the
     sorted samples of ``rows`` (a :class:`pipeline.render.raster.SampleRows`); ``bg_joint``: (Vw, 3, B, B)
-    int64, the joint histogram (observed, background) over each view's samples; ``lo`` / ``scale``:
-    the binning ``floor((value - lo) * scale)`` per channel.
+    int64, the joint histogram (observed, background) over each view's samples; ``obs_joint``: the
+    same shape, the observation against itself (its ``MI(obs, obs)``, the largest MI any synthesis
+    reaches); ``lo`` / ``scale``: the binning ``floor((value - lo) * scale)`` per channel.
     """
 
     rows: object
     obs_bins: np.ndarray
     bg_bins: np.ndarray
     bg_joint: np.ndarray
+    obs_joint: np.ndarray
     lo: np.ndarray
     scale: np.ndarray
 
@@ -201,8 +205,6 @@ def mi_samples(observed: np.ndarray, background: np.ndarray, pixels, size,
     ``observed``, ``background``: (Vw, H*W, 3) or (Vw, H, W, 3) Lab; ``pixels``: per view, flat
     indices; ``size``: (width, height).
     """
-    from pipeline.render.raster import sample_rows
-
     config = config or MIConfig()
     rows = sample_rows(pixels, size)
     vw = rows.n_views
@@ -217,15 +219,17 @@ def mi_samples(observed: np.ndarray, background: np.ndarray, pixels, size,
     ob = np.zeros((vw, smax, 3), np.int64)
     bb = np.zeros((vw, smax, 3), np.int64)
     joint = np.zeros((vw, 3, b, b), np.int64)
+    self_joint = np.zeros_like(joint)
     for v, order in enumerate(rows.order):
         idx = np.asarray(pixels[v], dtype=np.int64).ravel()[order]
         for c, (lo, hi) in enumerate(config.ranges):
             ob[v, : len(idx), c] = _bin(obs[v, idx, c], lo, hi, b)
             bb[v, : len(idx), c] = _bin(bg[v, idx, c], lo, hi, b)
             np.add.at(joint[v, c], (ob[v, : len(idx), c], bb[v, : len(idx), c]), 1)
+            np.add.at(self_joint[v, c], (ob[v, : len(idx), c], ob[v, : len(idx), c]), 1)
     lo = np.array([r[0] for r in config.ranges], dtype=np.float64)
     scale = np.array([b / (r[1] - r[0]) for r in config.ranges], dtype=np.float64)
-    return MISamples(rows, ob, bb, joint, lo, scale)
+    return MISamples(rows, ob, bb, joint, self_joint, lo, scale)
 
 
 @nb.njit(cache=True, parallel=True)
