@@ -94,14 +94,25 @@ def test_caliscope_real_file_and_reprojection_of_its_charuco_detections():
     rms = np.sqrt(np.nanmean(np.sum(residual**2, axis=-1)))
     assert len(keys) > 500
     assert rms < 1.0, rms  # reading rotation as camera -> world instead gives ~200 px
-    # scale: corner-to-corner distances on the board (metres, 5.4 cm squares) are reproduced
-    frame = max({k[0] for k in keys}, key=lambda f: sum(k[0] == f for k in keys))
-    idx = [j for j, k in enumerate(keys) if k[0] == frame]
-    obj = np.array([board[keys[j]] for j in idx])
-    d_board = np.linalg.norm(obj[:, None] - obj[None], axis=-1)
-    d_tri = np.linalg.norm(points[idx][:, None] - points[idx][None], axis=-1)
-    assert len(idx) >= 10 and d_board.max() > 0.15
-    assert np.abs(d_tri - d_board).max() < 0.005  # within 5 mm over the board
+    # scale: corner-to-corner distances on the board (metres, 5.4 cm squares) are reproduced, in
+    # every synchronised frame that sees ten corners or more (48 frames; frames in a fixed order,
+    # not a set's, whose order changes with PYTHONHASHSEED). Measured: per-frame RMS 0.3-2.1 mm,
+    # worst pair 0.8-6.6 mm, median worst pair 1.6 mm; a scale 2 % off fails both (3.6 and 4.8 mm).
+    rms_mm, worst_mm = [], []
+    for frame in sorted({k[0] for k in keys}, key=int):
+        idx = [j for j, k in enumerate(keys) if k[0] == frame]
+        if len(idx) < 10:
+            continue
+        obj = np.array([board[keys[j]] for j in idx])
+        upper = np.triu_indices(len(idx), 1)
+        d_board = np.linalg.norm(obj[:, None] - obj[None], axis=-1)[upper]
+        d_tri = np.linalg.norm(points[idx][:, None] - points[idx][None], axis=-1)[upper]
+        assert d_board.max() > 0.15
+        rms_mm.append(1e3 * np.sqrt(np.mean((d_tri - d_board) ** 2)))
+        worst_mm.append(1e3 * np.abs(d_tri - d_board).max())
+    assert len(rms_mm) >= 40
+    assert max(rms_mm) < 3.0, max(rms_mm)
+    assert np.median(worst_mm) < 3.0 and max(worst_mm) < 10.0, (np.median(worst_mm), max(worst_mm))
 
 
 def _easymocap_cameras() -> list[Camera]:
