@@ -48,6 +48,15 @@ def test_drifting_needs_two_frames_and_the_ratio():
     assert not _watch([1.0, 0.9, 1.1]).drifting(1.2)
 
 
+def test_a_level_at_or_below_zero_flags_no_frame():
+    # energies with a negative offset (MI as printed, eq. 6.3.2): the ratio test would flag almost all
+    watch = _watch([-0.8, -0.9, -0.85])
+    assert watch.level() < 0 and not watch.usable()
+    assert not watch.drifting(-0.5) and not watch.drifting(5.0)
+    assert not _watch([0.0, 0.0]).drifting(1.0)  # a perfect pass has no scale to compare with
+    assert _watch([0.5, 0.5]).usable() and _watch([0.5, 0.5]).drifting(0.7)
+
+
 def test_a_search_in_vain_raises_the_level_until_the_rise_is_over():
     # frame 3 drifts (1.5 > 1.3 x 1.0) and its search finds nothing better: 1.5 is what the pose scores
     watch = _watch([1.0, 1.0, 1.0, 1.5])

@@ -555,11 +555,13 @@ class Tracker:
             log.info("resuming after frame %d (%d done)", record.frames[-1], len(record.frames))
         done = set(record.frames)
         watch: DriftWatch | None = None
+        warned_level = False
         for i, f in enumerate(order):
             if f in done:
                 continue
             if i == split:  # the backward pass: from the state the anchor frame left
                 seq.state = anchor_state
+                warned_level = False
             past = list(range(i)) if i < split else [0, *range(split, i)]  # this pass's frames so far
             t0 = time.perf_counter()
             lik = self.likelihood(f)
@@ -592,6 +594,13 @@ class Tracker:
             if watch is None or i == split or len(watch.energies) != len(past):
                 watch = DriftWatch.replay(self.config.recover_energy, history,
                                           [record.recovered[k] for k in past])  # fmt: skip
+            if (self.config.recover and not seeded and not warned_level and watch.level() is not None
+                    and not watch.usable()):
+                warned_level = True
+                log.warning("frame %d: the pass's median energy is %.3g (<= 0), so the drift test "
+                            "(E > %.2f x the median) cannot tell a lost frame; no frame of this pass is "
+                            "searched again. The likelihood's energy should be >= 0.",
+                            f, watch.level(), self.config.recover_energy)  # fmt: skip
             if self.config.recover and not seeded and watch.drifting(e_final):
                 level = watch.level()
                 again, extra_evals = self._recover(seq, f, est, e_final, lik)
@@ -713,9 +722,16 @@ class DriftWatch:
         median = float(np.median(self.energies))
         return median if self.floor is None else max(median, self.floor)
 
-    def drifting(self, energy: float) -> bool:
+    def usable(self) -> bool:
+        """Whether the ratio test means anything: the level is above 0. The test assumes energies
+        >= 0 with 0 for a perfect synthesis (every likelihood here). A level <= 0 (a term with a
+        negative offset, such as eq. 6.3.2 as printed) would make nearly every frame drift; the watch
+        then flags none, and the tracker says so once per pass."""
         level = self.level()
-        return level is not None and energy > self.ratio * level
+        return level is not None and level > 0.0
+
+    def drifting(self, energy: float) -> bool:
+        return self.usable() and energy > self.ratio * float(self.level())
 
     def add(self, energy: float, recovered: bool) -> None:
         """Record a tracked frame: its final energy, and whether a search from turned headings was kept.
