@@ -13,7 +13,8 @@ from pipeline.io.bvh import read_bvh
 from pipeline.observe.observations import FrameObservations, ObservationConfig, Observer
 from pipeline.synth.cameras import RingRig
 from pipeline.synth.session import SynthConfig, make_session
-from pipeline.track.init import InitConfig, fit_pose, limb_start_grid, pose_stage_names
+from pipeline.track.init import InitConfig, fit_pose, pose_stage_names
+from pipeline.track.limb_search import limb_start_grid
 from pipeline.track.overlay import model_silhouettes
 from pipeline.track.run import open_session
 

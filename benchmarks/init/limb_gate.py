@@ -2,11 +2,11 @@
 
     python benchmarks/init/limb_gate.py LOG [LOG ...]
 
-Every ``limb starts`` line of ``pipeline.track.init.limb_restarts`` (logger ``pipeline.track.init`` at
-DEBUG) gives the fitted limb's energy at the first layer, the grid's best start's there, and the
-XOR before and after the limb's starts. The gate: run the starts only where the best start already
-scores below the fitted limb. Prints, for gate open / shut, how many limbs improved by more than
-1 % and the XOR gained.
+Every ``limb starts`` line of ``pipeline.track.limb_search.limb_restarts`` (logger
+``pipeline.track.limb_search`` at DEBUG; the init's lines start ``init:``) gives the fitted limb's
+energy at the first layer, the grid's best start's there, and the XOR before and after the limb's
+starts. The gate: run the starts only where the best start already scores below the fitted limb.
+Prints, for gate open / shut, how many limbs improved by more than 1 % and the XOR gained.
 """
 
 from __future__ import annotations

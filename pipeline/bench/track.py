@@ -55,6 +55,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from pipeline.commands.track import add_limb_arguments, limb_settings
+
 log = logging.getLogger(__name__)
 
 DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "cmu"
@@ -131,6 +133,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--anchor", default="frame",
                         help="mocap init --anchor: frame (default: track forwards from frame 0), auto (the "
                         "best-initialised frame, tracked both ways from it) or a frame number")  # fmt: skip
+    add_limb_arguments(parser)  # the tracker's limb search, for every configuration
     parser.add_argument("--silhouettes", choices=SILHOUETTE_CHOICES,
                         help="silhouette source of every configuration (default: each its own: "
                              "the thesis' ones background subtraction, the keypoint ones auto)")  # fmt: skip
@@ -286,6 +289,7 @@ def run(args: argparse.Namespace) -> dict:
                 kw = dict(CONFIGS[base])
                 if args.silhouettes:
                     kw["silhouettes"] = args.silhouettes
+                kw.update(limb_settings(args))
                 cfg = TrackConfig(particles=args.particles, layers=args.layers, long_side=args.resolution,
                                   seed=args.seed, **kw)  # fmt: skip
                 if args.from_truth:

@@ -35,6 +35,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--no-recover", action="store_true",
         help="never search a drifting frame again from turned headings (default: it does, without landmarks)",
     )  # fmt: skip
+    add_limb_arguments(parser)
     parser.add_argument(
         "--optimiser",
         choices=TRACKER_METHODS,
@@ -77,6 +78,29 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--overlay", action="store_true", help="write contour overlays and an energy plot")
 
 
+def add_limb_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--limb-search`` and ``--limb-every`` (TrackConfig.limb_search, limb_every), shared with the bench."""
+    parser.add_argument(
+        "--limb-search", default=None, metavar="LIMBS",
+        help="limbs searched again from a grid over their joint limits while tracking, comma-separated "
+        "from l_shoulder,r_shoulder,l_hip,r_hip, or none (default l_shoulder,r_shoulder: the arms)",
+    )  # fmt: skip
+    parser.add_argument("--limb-every", type=int, default=None, metavar="N",
+                        help="search the limbs on every N-th frame (default 1: every frame)")  # fmt: skip
+
+
+def limb_settings(args: argparse.Namespace) -> dict:
+    """TrackConfig keywords of the limb options that were given (the defaults otherwise)."""
+    out: dict = {}
+    if getattr(args, "limb_search", None) is not None:
+        text = args.limb_search.strip()
+        names = tuple(j.strip() for j in text.split(",") if j.strip())
+        out["limb_search"] = () if text.lower() == "none" else names
+    if getattr(args, "limb_every", None) is not None:
+        out["limb_every"] = args.limb_every
+    return out
+
+
 def config_from_args(args: argparse.Namespace):
     from pipeline.track.tracker import TrackConfig
 
@@ -94,6 +118,7 @@ def config_from_args(args: argparse.Namespace):
         reinit=not args.no_reinit,
         recover=not args.no_recover,
         silhouettes=args.silhouettes,
+        **limb_settings(args),
     )
 
 

@@ -125,6 +125,7 @@ from pipeline.optimise import CMAES, Bounds, CMAAnnealing
 from pipeline.render.scene import Scene
 from pipeline.track.anchor import AnchorConfig, FixedShape, plan_candidates, select_anchor, write_anchor
 from pipeline.track.keypoint_seed import frame_landmarks, seed_pose
+from pipeline.track.limb_search import limb_groups, limb_restarts
 from pipeline.track.overlay import contour_overlay, model_silhouettes, write_png
 from pipeline.track.shape_fit import (
     MAX_PROBE,
@@ -591,19 +592,6 @@ def fit_pose(
     return FramePose(frame, pose, stages[-1][1], obs, stages, landmarks, seeded is not None)
 
 
-def limb_start_grid(rest: np.ndarray, lower: np.ndarray, upper: np.ndarray, cells: int = 3) -> np.ndarray:
-    """Starts for a limb's DOFs (a ball joint and its hinge) spread over their joint limits: every
-    combination of, per DOF, its ``rest`` value and the centres of ``cells`` equal cells of its
-    range ``lower..upper`` (the shoulder's: the arm across the body, out to the side, above the
-    shoulder; behind, forward, overhead; the elbow straight, half and strongly bent), the all-rest
-    combination left out: ``(cells + 1) ** len(rest) - 1`` rows. Nothing in it depends on a session."""
-    rest, lower, upper = (np.asarray(a, dtype=np.float64) for a in (rest, lower, upper))
-    centres = lower[:, None] + (upper - lower)[:, None] * (np.arange(cells) + 0.5)[None] / cells
-    values = np.concatenate([rest[:, None], centres], axis=1)  # (n, cells + 1), the rest first
-    idx = np.stack(np.meshgrid(*[np.arange(cells + 1)] * len(rest), indexing="ij"), -1).reshape(-1, len(rest))
-    return values[np.arange(len(rest))[None], idx][1:]
-
-
 def anneal_dofs(
     lik: Likelihood,
     start: np.ndarray,
@@ -651,12 +639,7 @@ def limb_stage(
     """Stage 5b (module docstring) on ``pose`` (``energy`` by ``score``, stage 5's energy; ``relaxed()``
     makes stage 3's): :func:`limb_restarts` over the upper arms and thighs with their hinges, then,
     where a limb moved, one more stage-5 run. Returns the pose and its ``score``."""
-    names = [d.name for d in skeleton.dofs]
-    limbs = [
-        ([i for i, n in enumerate(names) if n.startswith(joint + "_")], names.index(hinge))
-        for joint, hinge in (("l_shoulder", "l_elbow_flexion"), ("r_shoulder", "r_elbow_flexion"),
-                             ("l_hip", "l_knee_flexion"), ("r_hip", "r_knee_flexion"))
-    ]  # fmt: skip
+    limbs = limb_groups(skeleton)  # the upper arms and thighs
 
     def stage(start: np.ndarray, active: list[int], sigma: np.ndarray) -> tuple[np.ndarray, float]:
         return anneal_dofs(relaxed(), start, active, sigma, bounds, config, rng)
@@ -670,46 +653,6 @@ def limb_stage(
         if polished[1] < found[1]:
             return polished
     return found
-
-
-def limb_restarts(
-    score: Likelihood,
-    relaxed: Likelihood,
-    pose: np.ndarray,
-    energy: float,
-    limbs: list[tuple[list[int], int]],
-    pose_stage: Callable[[np.ndarray, list[int], np.ndarray], tuple[np.ndarray, float]],
-    starts: int,
-    bounds: Bounds,
-    sigma: float = 0.35,
-) -> tuple[np.ndarray, float]:
-    """Stage 5b: every limb (ball joint DOFs, hinge) of the fitted ``pose`` (``energy`` by ``score``)
-    from ``starts`` more starts, the rest of the body held where stages 1-5 put it.
-
-    The grid of :func:`limb_start_grid` (the limb's values of the rest pose and the cells of its
-    limits) is scored by ``relaxed`` (stage 3's energy) at its first layer, one evaluation per
-    start, the best
-    ``starts`` of it fitted by ``pose_stage`` (CMA-Annealing, ``sigma`` rad), and a result kept
-    where ``score`` (stage 5's energy) is lower. The limbs in turn, each on the pose the previous
-    left. Returns the pose and its ``score``."""
-    best = (pose.copy(), float(energy))
-    for group, hinge in limbs:
-        act = [*group, hinge]
-        grid = limb_start_grid(np.zeros(len(act)), bounds.lower[act], bounds.upper[act])
-        cands = np.repeat(best[0][None], len(grid), axis=0)
-        cands[:, act] = grid
-        relaxed.set_layer(0)  # where CMA-Annealing starts: the widest basins
-        screen = relaxed(cands)
-        here, had = float(relaxed(best[0][None])[0]), best[1]
-        for k in np.argsort(screen, kind="stable")[:starts]:
-            p, _ = pose_stage(cands[k], act, np.full(len(act), sigma))
-            e = float(score(p[None])[0])
-            if e < best[1]:
-                best = (p, e)
-        # (the gate measured in benchmarks/init/README.md: the screen's best against the fitted limb)
-        log.debug("init: limb starts %d: first layer fitted %.4f, best start %.4f; energy %.4f -> %.4f",
-                  group[0], here, float(screen.min()), had, best[1])  # fmt: skip
-    return best
 
 
 def relaxed_energy(body: Body, cams, obs: FrameObservations, layers: int) -> Callable[[], Likelihood]:

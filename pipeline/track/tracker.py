@@ -86,6 +86,7 @@ from pipeline.observe.likelihood import (
 )
 from pipeline.observe.observations import Observer
 from pipeline.optimise import (
+    CMAES,
     METHODS,
     TRACKER_METHODS,
     Bounds,
@@ -96,6 +97,7 @@ from pipeline.optimise import (
 )
 from pipeline.render.scene import Scene
 from pipeline.track.keypoint_seed import frame_landmarks, root_bounds, seed_pose
+from pipeline.track.limb_search import LIMBS, SubsetEnergy, limb_groups, limb_restarts
 
 log = logging.getLogger(__name__)
 
@@ -172,6 +174,11 @@ class TrackConfig:
         frames this pass tracked before it (at least two of them), or of the last frame searched again
         in vain while the energy stays above that median (:class:`DriftWatch`).
     recover_headings : radians; the turns about the vertical the frame is searched again from.
+    limb_search : limbs (keys of :data:`pipeline.track.limb_search.LIMBS`) searched again on every
+        frame from a grid over their joint limits (module docstring); ``()``: none, the thesis' tracker.
+    limb_every : the limb search runs on every ``limb_every``-th frame of a pass (the anchor's first).
+    limb_cells : grid cells per DOF of a limb (``(cells + 1) ** 4 - 1`` starts, one evaluation each).
+    limb_evals : evaluations of a limb's fit from its best start (CMA-ES over the limb's four DOFs).
     """
 
     particles: int = 200
@@ -193,6 +200,10 @@ class TrackConfig:
     recover: bool = True
     recover_energy: float = 1.3
     recover_headings: tuple[float, ...] = (-np.pi / 4, -np.pi / 8, np.pi / 8, np.pi / 4)
+    limb_search: tuple[str, ...] = ("l_shoulder", "r_shoulder")
+    limb_every: int = 1
+    limb_cells: int = 3
+    limb_evals: int = 160
 
     def __post_init__(self) -> None:
         if self.silhouettes not in SILHOUETTE_SOURCES:
@@ -229,6 +240,17 @@ class TrackConfig:
         object.__setattr__(self, "recover_headings", tuple(float(a) for a in self.recover_headings))
         if not self.recover_energy > 1 or not all(np.isfinite(self.recover_headings)):
             raise InputError("recover_energy must be > 1 and recover_headings finite", field="recover")
+        object.__setattr__(self, "limb_search", tuple(str(j) for j in self.limb_search))
+        unknown = [j for j in self.limb_search if j not in LIMBS]
+        if unknown or len(set(self.limb_search)) != len(self.limb_search):
+            raise InputError(f"limbs must be distinct names from {', '.join(LIMBS)}; got {self.limb_search}",
+                             field="limb_search")  # fmt: skip
+        if not 1 <= self.limb_every <= 1000:
+            raise InputError(f"must be in [1, 1000], got {self.limb_every}", field="limb_every")
+        if not 1 <= self.limb_cells <= 4:
+            raise InputError(f"must be in [1, 4], got {self.limb_cells}", field="limb_cells")
+        if not 8 <= self.limb_evals <= 100_000:
+            raise InputError(f"must be in [8, 100000], got {self.limb_evals}", field="limb_evals")
 
     @property
     def cmaes_popsize(self) -> int:
@@ -503,6 +525,38 @@ class Tracker:
         seq.state = replace(state, frame=(after.frame if after is not None else 1))
         return (new, e, res), spent
 
+    def _limb_search(self, seq: SequentialOptimiser, frame: int, est: np.ndarray, energy: float,
+                     lik: Likelihood) -> tuple[np.ndarray, float, int]:
+        """Search each of ``limb_search``'s limbs of ``est`` again from a grid of starts over its joint
+        limits (module docstring); the pose, its final-layer energy (never above ``energy``) and the
+        evaluations spent. A changed pose moves the carried state by the same change."""
+        cfg = self.config
+        limbs = limb_groups(self.body.skeleton, cfg.limb_search)
+        counted = _Counted(lik)
+        rng = np.random.default_rng([cfg.seed, frame, 3])
+        popsize = max(4, min(16, cfg.limb_evals // max(cfg.layers, 1)))
+
+        def fit(start: np.ndarray, active: list[int], sigma: np.ndarray) -> tuple[np.ndarray, float]:
+            sub = SubsetEnergy(counted, start, active)
+            res = CMAES(popsize=popsize).run(
+                LayeredEnergy(sub, cfg.layers), start[active], np.diag(sigma**2), budget=cfg.limb_evals,
+                bounds=Bounds(self.bounds.lower[active], self.bounds.upper[active]), rng=rng,
+            )  # fmt: skip
+            out = start.copy()
+            out[active] = res.x
+            return out, float("nan")  # scored by limb_restarts at the final layer
+
+        final = _FinalLayer(counted, cfg.layers - 1)
+        new, e = limb_restarts(final, counted, est, energy, limbs, fit, starts=1, bounds=self.bounds,
+                               cells=cfg.limb_cells, gate=True, label=f"frame {frame}")  # fmt: skip
+        if e < energy and seq.state is not None:
+            delta = new - est
+            st = seq.state
+            seq.state = replace(st, x=self.bounds.apply((st.x + delta)[None])[0],
+                                particles=self.bounds.apply(st.particles + delta[None]))  # fmt: skip
+        lik.set_layer(cfg.layers - 1)
+        return (new, e, counted.n) if e < energy else (est, energy, counted.n)
+
     def _estimate(self, res) -> np.ndarray:
         if self.config.estimate == "mean":
             est = pose_mean(res.particles, self.body.skeleton, res.weights)
@@ -589,7 +643,16 @@ class Tracker:
                     self.reinitialised.append(f)
                     again_from_seed = True
                     log.info("frame %d: track lost; re-initialised from the landmarks (E=%.3g)", f, e_final)
-            recovered, extra_evals = False, 0
+            extra_evals = 0
+            nth = i if i < split else i - split + 1  # the frame's place in its pass (the anchor's is 0)
+            if self.config.limb_search and nth % self.config.limb_every == 0:  # before the drift test:
+                # a lost forearm raises the energy too
+                before = e_final
+                est, e_final, extra_evals = self._limb_search(seq, f, est, e_final, lik)
+                if e_final < before:
+                    log.info("frame %d: a limb found again from the grid of starts: energy %.4g -> %.4g",
+                             f, before, e_final)  # fmt: skip
+            recovered = False
             seeded = self.keypoints is not None and self.config.reinit  # the landmarks re-initialise
             if watch is None or i == split or len(watch.energies) != len(past):
                 watch = DriftWatch.replay(self.config.recover_energy, history,
@@ -603,7 +666,8 @@ class Tracker:
                             f, watch.level(), self.config.recover_energy)  # fmt: skip
             if self.config.recover and not seeded and watch.drifting(e_final):
                 level = watch.level()
-                again, extra_evals = self._recover(seq, f, est, e_final, lik)
+                again, spent = self._recover(seq, f, est, e_final, lik)
+                extra_evals += spent
                 if again is not None:
                     log.info("frame %d: energy %.3g, %.2fx the pass's level; found again from a turned "
                              "heading (E=%.3g)", f, e_final, e_final / level, again[1])  # fmt: skip
@@ -686,6 +750,34 @@ class Tracker:
         if anchor is not None and record.frames and anchor_state is None:
             raise InputError("checkpoint lacks the anchor's state; remove it to start afresh", path=path)
         return record, state_of("state_"), anchor_state, z.get("model_colours")
+
+
+class _Counted:
+    """A likelihood that counts the poses it scores (the limb search's evaluations)."""
+
+    def __init__(self, likelihood: Likelihood) -> None:
+        self.likelihood = likelihood
+        self.n = 0
+
+    def set_layer(self, layer: int) -> None:
+        self.likelihood.set_layer(layer)
+
+    def __call__(self, poses: np.ndarray) -> np.ndarray:
+        self.n += len(poses)
+        return self.likelihood(poses)
+
+
+class _FinalLayer:
+    """A likelihood scored at one layer whatever layer it was left at (the sharpest: what the
+    tracker compares a frame's poses by)."""
+
+    def __init__(self, likelihood, layer: int) -> None:
+        self.likelihood = likelihood
+        self.layer = layer
+
+    def __call__(self, poses: np.ndarray) -> np.ndarray:
+        self.likelihood.set_layer(self.layer)
+        return self.likelihood(poses)
 
 
 @dataclass
