@@ -3,7 +3,10 @@
 import numpy as np
 import pytest
 
+from pipeline.body.kinematics import joint_positions
 from pipeline.body.loader import load_body
+from pipeline.body.skeleton import load_skeleton
+from pipeline.commands.track import limb_settings
 from pipeline.core.errors import InputError
 from pipeline.demo import DEMO_CLIP
 from pipeline.io.bvh import read_bvh
@@ -11,6 +14,7 @@ from pipeline.observe.observations import ObservationConfig, Observer
 from pipeline.optimise import SequentialOptimiser
 from pipeline.synth.cameras import RingRig
 from pipeline.synth.session import SynthConfig, make_session
+from pipeline.track.limb_search import limb_groups
 from pipeline.track.run import open_session
 from pipeline.track.tracker import DriftWatch, TrackConfig, Tracker
 
@@ -119,3 +123,63 @@ def test_settings_are_checked():
     with pytest.raises(InputError):
         TrackConfig(recover_headings=(0.1, float("nan")))
     assert TrackConfig(recover_headings=[0.5]).recover_headings == (0.5,)
+
+
+def test_a_lost_arm_is_found_again_from_the_grid(setup):
+    # the tracker's limb search (TrackConfig.limb_search): the true pose with the right arm swung
+    # forward and bent is put back near the true arm by the grid, the rest of the pose untouched
+    tracker, seq, truth = _tracker_and_search(setup, SMALL)
+    names = [d.name for d in tracker.body.skeleton.dofs]
+    arm = [names.index(n) for n in ("r_shoulder_abduction", "r_shoulder_flexion", "r_shoulder_rotation",
+                                    "r_elbow_flexion")]  # fmt: skip
+    lik = tracker.likelihood(1)
+    lik.set_layer(SMALL.layers - 1)
+    wrong = truth[1].copy()
+    wrong[arm] = tracker.bounds.apply(np.where(np.arange(len(names)) == arm[1], 1.4, 0.0)[None])[0][arm]
+    wrong[arm[3]] = tracker.bounds.upper[arm[3]] * 0.8
+    e_wrong = float(lik(wrong[None])[0])
+    seq.state = None
+    seq.step(lambda x: lik(x), rng=0)  # a carried state to move
+    x_before = seq.state.x.copy()
+    pose, energy, evals = tracker._limb_search(seq, 1, wrong, e_wrong, lik)
+    assert energy < e_wrong
+    assert evals >= 2 * ((SMALL.limb_cells + 1) ** 4 - 1)  # both arms screened
+    kept = [k for k in range(len(names)) if k not in arm]
+    np.testing.assert_array_equal(pose[kept], wrong[kept])
+    sk = tracker.body.skeleton
+    hand = sk.joint_names.index("RightHand")
+
+    def hand_error(p):
+        at = joint_positions(np.stack([p, truth[1]]), sk)[:, hand]
+        return np.linalg.norm(at[0] - at[1])
+
+    assert hand_error(wrong) > 0.25 and hand_error(pose) < 0.10, (hand_error(wrong), hand_error(pose))
+    np.testing.assert_allclose(seq.state.x, tracker.bounds.apply((x_before + pose - wrong)[None])[0])
+
+
+def test_no_limb_search_without_a_better_start(setup):
+    tracker, seq, truth = _tracker_and_search(setup, SMALL)
+    lik = tracker.likelihood(1)
+    lik.set_layer(SMALL.layers - 1)
+    e_true = float(lik(truth[1][None])[0])
+    pose, energy, _ = tracker._limb_search(seq, 1, truth[1], e_true, lik)
+    assert energy <= e_true and np.abs(pose - truth[1]).max() < 0.2
+
+
+def test_limb_settings_are_checked():
+    with pytest.raises(InputError):
+        TrackConfig(limb_search=("l_elbow",))
+    with pytest.raises(InputError):
+        TrackConfig(limb_search=("l_shoulder", "l_shoulder"))
+    with pytest.raises(InputError):
+        TrackConfig(limb_every=0)
+    assert TrackConfig(limb_search=[]).limb_search == ()
+    ns = type("A", (), {"limb_search": " none", "limb_every": 3})()
+    assert limb_settings(ns) == {"limb_search": (), "limb_every": 3}
+    ns.limb_search = "r_hip, l_shoulder"
+    assert limb_settings(ns)["limb_search"] == ("r_hip", "l_shoulder")
+    sk = load_skeleton()
+    ((group, hinge),) = limb_groups(sk, ["r_hip"])
+    names = [d.name for d in sk.dofs]
+    assert [names[k] for k in group] == ["r_hip_flexion", "r_hip_abduction", "r_hip_rotation"]
+    assert names[hinge] == "r_knee_flexion"
