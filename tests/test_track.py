@@ -43,10 +43,13 @@ def test_outputs_exist_and_agree(tracked, session):
     pos = motion_positions(bvh)
     for k, name in enumerate(bvh.skeleton.names):
         np.testing.assert_allclose(pos[:, k], joints.positions[:, joints.names.index(name)], atol=1e-5)
-    # the frame's budget; a drifting frame (from the third on) adds one run per turned heading
+    # the frame's budget, the arms' grids (the limb search), a fit per arm whose gate opened; a
+    # drifting frame (from the third on) adds one run per turned heading
     per_frame = report["per_frame"]["evaluations"]
-    assert per_frame[:2] == [40 * 5] * 2
-    assert set(per_frame) <= {40 * 5, 40 * 5 * (1 + len(SMALL.recover_headings))}
+    budget, grids = 40 * 5, 2 * ((SMALL.limb_cells + 1) ** 3 + 1)  # + the arm as tracked
+    fits = {budget + grids + k * (SMALL.limb_evals + 1) for k in range(3)}  # + the fit's score
+    assert set(per_frame[:2]) <= fits
+    assert set(per_frame) <= fits | {e + budget * len(SMALL.recover_headings) for e in fits}
     assert report["totals"]["evaluations"] == sum(per_frame)
     assert len(report["per_frame"]["seconds"]) == 4
 

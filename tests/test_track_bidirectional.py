@@ -46,7 +46,8 @@ def test_both_ways_is_a_forward_and_a_backward_run_stitched_at_the_anchor(setup)
     assert rec.frames == [0, 1, 2, 3]
     fwd, bwd = tracker.run([2, 3]), tracker.run([2, 1, 0])
     np.testing.assert_allclose(np.array(rec.poses), np.array([bwd.poses[2], bwd.poses[1], *fwd.poses]))
-    assert rec.evals == [fwd.evals[0]] * 4  # the anchor tracked once: the backward pass starts from its state
+    # the anchor tracked once: the backward pass starts from its state
+    assert rec.evals == [bwd.evals[2], bwd.evals[1], *fwd.evals]
     gt = read_joints_csv(path / "gt" / "joints.csv")
     sk = body.skeleton
     res = mpjpe(joint_positions(np.array(rec.poses), sk), np.array(rec.frames), sk.joint_names, gt.positions,

@@ -143,7 +143,7 @@ def test_a_lost_arm_is_found_again_from_the_grid(setup):
     x_before = seq.state.x.copy()
     pose, energy, evals = tracker._limb_search(seq, 1, wrong, e_wrong, lik)
     assert energy < e_wrong
-    assert evals >= 2 * ((SMALL.limb_cells + 1) ** 4 - 1)  # both arms screened
+    assert evals >= 2 * (SMALL.limb_cells + 1) ** 3  # both arms screened (the twist held)
     kept = [k for k in range(len(names)) if k not in arm]
     np.testing.assert_array_equal(pose[kept], wrong[kept])
     sk = tracker.body.skeleton

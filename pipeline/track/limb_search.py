@@ -20,7 +20,7 @@ init measured that such a gate keeps 84-93 % of the gain for a third of the fits
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Collection, Sequence
 
 import numpy as np
 
@@ -77,23 +77,28 @@ def limb_restarts(
     sigma: float = 0.35,
     *,
     cells: int = 3,
+    held: Collection[int] = (),
     gate: bool = False,
     label: str = "init",
 ) -> tuple[np.ndarray, float]:
     """Every limb (ball joint DOFs, hinge) of the fitted ``pose`` (``energy`` by ``score``) from
     ``starts`` more starts, the rest of the body held where it is.
 
-    The grid of :func:`limb_start_grid` (``cells`` per DOF) is scored by ``relaxed`` at its first
-    layer, one evaluation per start, the best ``starts`` of it fitted by ``pose_stage`` (from a step
+    The grid of :func:`limb_start_grid` (``cells`` per DOF; the DOFs in ``held`` kept at the pose's
+    value in every start, free in the fit) is scored by ``relaxed`` at its first layer, one
+    evaluation per start, the best ``starts`` of it fitted by ``pose_stage`` (from a step
     of ``sigma`` rad), and a result kept where ``score`` is lower. With ``gate`` only the starts that
     score below the limb as it is (at that first layer) are fitted. The limbs in turn, each on the
     pose the previous left. Returns the pose and its ``score``."""
     best = (pose.copy(), float(energy))
     for group, hinge in limbs:
         act = [*group, hinge]
-        grid = limb_start_grid(np.zeros(len(act)), bounds.lower[act], bounds.upper[act], cells)
+        spread = [a for a in act if a not in held]  # the DOFs the grid spans; the held keep the pose's
+        grid = limb_start_grid(np.zeros(len(spread)), bounds.lower[spread], bounds.upper[spread], cells)
+        if len(spread) < len(act):  # the all-rest row differs from the pose where a DOF is held
+            grid = np.concatenate([np.zeros((1, len(spread))), grid])
         cands = np.repeat(best[0][None], len(grid), axis=0)
-        cands[:, act] = grid
+        cands[:, spread] = grid
         relaxed.set_layer(0)  # where the fit starts: the widest basins
         screen = relaxed(cands)
         here, had = float(relaxed(best[0][None])[0]), best[1]

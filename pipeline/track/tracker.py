@@ -46,6 +46,21 @@ shows it. The thesis tracks the one hypothesis forwards; this search beyond it t
 86.0 to 23.3 mm and turnback_G from 71.5 to 32.6 mm (silhouettes + CIEDE2000), at four more frame
 budgets on a drifting frame only.
 
+Every frame's arms are also **searched again from a grid of starts** (``limb_search``, beyond the
+thesis; :mod:`pipeline.track.limb_search`): before the drift test, each arm of the estimate is
+moved to the ``(limb_cells + 1) ** 3`` starts of the joint-limit grid that init's stage 5b uses (over
+the shoulder's abduction and flexion and the elbow; the shoulder's twist held where the frame left
+it), scored at the widest layer; where the best start scores below the arm as tracked, it is fitted
+by a small CMA-ES over the arm's four DOFs (``limb_evals`` evaluations through the layers) and kept
+where the final-layer energy is lower; the carried state moves with it. A lost forearm is a
+search failure, not a likelihood one: on walk_A the tracker lost the right arm over frames 38-50
+(50-57 mm MPJPE) while the tracked pose with the true arm's DOFs scores lower on every one of those
+frames (0.53-0.61 against 0.59-0.71), and the random walk's step (0.05-0.1 rad a frame) does not
+jump back. On those frames the grid puts the arm back (54-56 -> 19-24 mm); the grid over all four DOFs
+(255 starts an arm) does the same, at twice the cost. The cost is 128 evaluations a frame (the two
+grids, 6 % of 2000) plus 160 per arm whose gate opens; ``limb_every`` spreads it over frames
+(benchmarks/track/README.md, "Session 9").
+
 Every frame is followed by a checkpoint (``OUT/checkpoint.npz``, written atomically, results only:
 the same bytes whenever the results are the same; its wall-clock seconds go to ``OUT/timings.json``);
 ``resume`` continues from it and gives the same result as an uninterrupted run, because each frame's
@@ -177,7 +192,8 @@ class TrackConfig:
     limb_search : limbs (keys of :data:`pipeline.track.limb_search.LIMBS`) searched again on every
         frame from a grid over their joint limits (module docstring); ``()``: none, the thesis' tracker.
     limb_every : the limb search runs on every ``limb_every``-th frame of a pass (the anchor's first).
-    limb_cells : grid cells per DOF of a limb (``(cells + 1) ** 4 - 1`` starts, one evaluation each).
+    limb_cells : grid cells per DOF of a limb (``(cells + 1) ** 3`` starts over the ball joint's
+        bend and the hinge, the twist held where the frame left it; one evaluation each).
     limb_evals : evaluations of a limb's fit from its best start (CMA-ES over the limb's four DOFs).
     """
 
@@ -547,8 +563,10 @@ class Tracker:
             return out, float("nan")  # scored by limb_restarts at the final layer
 
         final = _FinalLayer(counted, cfg.layers - 1)
-        new, e = limb_restarts(final, counted, est, energy, limbs, fit, starts=1, bounds=self.bounds,
-                               cells=cfg.limb_cells, gate=True, label=f"frame {frame}")  # fmt: skip
+        names = [d.name for d in self.body.skeleton.dofs]
+        held = {k for group, _ in limbs for k in group if names[k].endswith("_rotation")}  # the twist
+        new, e = limb_restarts(final, counted, est, energy, limbs, fit, 1, self.bounds, cells=cfg.limb_cells,
+                               held=held, gate=True, label=f"frame {frame}")  # fmt: skip
         if e < energy and seq.state is not None:
             delta = new - est
             st = seq.state
