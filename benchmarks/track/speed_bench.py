@@ -4,11 +4,13 @@ session's true subject: one warm-up frame (compilation, first-frame set-up), the
 per checkout (PYTHONPATH) on the same machine back to back and compare the ratios. Besides the wall
 clock it records the process CPU time per frame (all threads), which a loaded machine disturbs less.
 
-Usage: speed_bench.py SESSION OUT.json [--no-recover] LIKELIHOOD [LIKELIHOOD ...]
+Usage: speed_bench.py SESSION OUT.json [--no-recover] [--no-limbs] LIKELIHOOD [LIKELIHOOD ...]
 
 ``--no-recover``: no drift search (``TrackConfig.recover``), so that every frame costs its 2000
 evaluations and the seconds compare the likelihoods alone (a tree whose drift test fires on every
 frame, as the MI energy of eq. 6.3.2 as printed made it, would otherwise pay 5x the evaluations).
+``--no-limbs``: no limb search (``TrackConfig.limb_search=()``, the tracker without the arms'
+grid; only for trees that have it): with and without it in the same tree gives its cost.
 The script is the same for both trees: run this copy with PYTHONPATH at each checkout.
 """
 
@@ -23,14 +25,15 @@ from pipeline.track.run import track_session
 from pipeline.track.tracker import TrackConfig
 
 session, out = sys.argv[1], sys.argv[2]
-names = [a for a in sys.argv[3:] if a != "--no-recover"]
+names = [a for a in sys.argv[3:] if a not in ("--no-recover", "--no-limbs")]
 recover = "--no-recover" not in sys.argv[3:]
+limbs = {"limb_search": ()} if "--no-limbs" in sys.argv[3:] else {}
 subject = str(Path(session) / "gt" / "subject")
 results = {}
 with tempfile.TemporaryDirectory() as tmp:
     for lik in names:
         cfg = TrackConfig(particles=200, layers=10, likelihoods=lik, optimiser="cmaes", long_side=320, seed=0,
-                          recover=recover)
+                          recover=recover, **limbs)
         warm, run = Path(tmp) / "warm", Path(tmp) / "run"
         for folder in (warm, run):
             shutil.rmtree(folder, ignore_errors=True)
