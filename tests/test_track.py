@@ -64,6 +64,8 @@ def test_the_settings_record_the_optimiser(tracked):
     _, report = tracked
     assert report["settings"]["optimiser"] == "cmaes"
     assert report["settings"]["popsize"] == 40
+    assert report["settings"]["limb_search"] == ["l_shoulder", "r_shoulder"]
+    assert report["settings"]["limb_every"] == 1
 
 
 @pytest.mark.slow

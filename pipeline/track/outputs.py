@@ -89,6 +89,8 @@ def _write_set(
             "silhouettes": config.silhouettes,
             "seed": config.seed,
             "recover": config.recover,
+            "limb_search": list(config.limb_search),
+            "limb_every": config.limb_every,
         },
         "body": body.kind,
         "fps": fps,
