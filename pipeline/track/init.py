@@ -125,7 +125,7 @@ from pipeline.optimise import CMAES, Bounds, CMAAnnealing
 from pipeline.render.scene import Scene
 from pipeline.track.anchor import AnchorConfig, FixedShape, plan_candidates, select_anchor, write_anchor
 from pipeline.track.keypoint_seed import frame_landmarks, seed_pose
-from pipeline.track.limb_search import limb_groups, limb_restarts
+from pipeline.track.limb_search import SubsetEnergy, limb_groups, limb_restarts
 from pipeline.track.overlay import contour_overlay, model_silhouettes, write_png
 from pipeline.track.shape_fit import (
     MAX_PROBE,
@@ -604,14 +604,8 @@ def anneal_dofs(
     """A stage of the hierarchy: CMA-Annealing (Alg. 9) over the ``active`` DOFs of ``start`` on the
     layered energy ``lik``, the other DOFs held; the result and its energy at the sharpest layer."""
     act = np.array(active)
-
-    def energy_of(x: np.ndarray) -> np.ndarray:
-        full = np.repeat(start[None], len(x), axis=0)
-        full[:, act] = x
-        return lik(full)
-
     res = CMAAnnealing.first_version(config.particles).run(  # its figures were tuned with it
-        LayeredEnergy(_Adapter(energy_of, lik)),
+        LayeredEnergy(SubsetEnergy(lik, start, act)),
         start[act],
         np.diag(sigma**2),
         budget=config.particles * config.layers,
@@ -1100,20 +1094,6 @@ def _pick_heading(results: list, travel: np.ndarray | None, skeleton, tie: float
             "heading: energies tie within %.0f %%; taking the one facing the direction of travel", 100 * tie
         )
     return chosen
-
-
-class _Adapter:
-    """A callable with ``set_layer`` forwarding to the likelihood (for :class:`LayeredEnergy`)."""
-
-    def __init__(self, fn: Callable[[np.ndarray], np.ndarray], lik) -> None:
-        self.fn = fn
-        self.lik = lik
-
-    def set_layer(self, layer: int) -> None:
-        self.lik.set_layer(layer)
-
-    def __call__(self, x: np.ndarray) -> np.ndarray:
-        return self.fn(x)
 
 
 def run_init(

@@ -57,7 +57,7 @@ search failure, not a likelihood one: on walk_A the tracker lost the right arm o
 (50-57 mm MPJPE) while the tracked pose with the true arm's DOFs scores lower on every one of those
 frames (0.53-0.61 against 0.59-0.71), and the random walk's step (0.05-0.1 rad a frame) does not
 jump back. On those frames the grid puts the arm back (54-56 -> 19-24 mm); the grid over all four DOFs
-(255 starts an arm) does the same, at twice the cost. The cost is 128 evaluations a frame (the two
+(255 starts an arm) does the same, at twice the cost. The cost is 130 evaluations a frame (the two
 grids, 6 % of 2000) plus 160 per arm whose gate opens; ``limb_every`` spreads it over frames
 (benchmarks/track/README.md, "Session 9").
 
