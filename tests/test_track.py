@@ -43,13 +43,14 @@ def test_outputs_exist_and_agree(tracked, session):
     pos = motion_positions(bvh)
     for k, name in enumerate(bvh.skeleton.names):
         np.testing.assert_allclose(pos[:, k], joints.positions[:, joints.names.index(name)], atol=1e-5)
-    # the frame's budget, the arms' grids (the limb search), a fit per arm whose gate opened; a
-    # drifting frame (from the third on) adds one run per turned heading
+    # the frame's budget; on every second frame the arms' grids (the limb search) and a fit per arm
+    # whose gate opened; a drifting frame (from the third on) adds one run per turned heading
     per_frame = report["per_frame"]["evaluations"]
     budget, grids = 40 * 5, 2 * ((SMALL.limb_cells + 1) ** 3 + 1)  # + the arm as tracked
-    fits = {budget + grids + k * (SMALL.limb_evals + 1) for k in range(3)}  # + the fit's score
-    assert set(per_frame[:2]) <= fits
-    assert set(per_frame) <= fits | {e + budget * len(SMALL.recover_headings) for e in fits}
+    searched = {budget + grids + k * (SMALL.limb_evals + 1) for k in range(3)}  # + the fit's score
+    assert SMALL.limb_every == 2 and per_frame[0] in searched and per_frame[1] == budget
+    allowed = searched | {budget}
+    assert set(per_frame) <= allowed | {e + budget * len(SMALL.recover_headings) for e in allowed}
     assert report["totals"]["evaluations"] == sum(per_frame)
     assert len(report["per_frame"]["seconds"]) == 4
 
@@ -65,7 +66,7 @@ def test_the_settings_record_the_optimiser(tracked):
     assert report["settings"]["optimiser"] == "cmaes"
     assert report["settings"]["popsize"] == 40
     assert report["settings"]["limb_search"] == ["l_shoulder", "r_shoulder"]
-    assert report["settings"]["limb_every"] == 1
+    assert report["settings"]["limb_every"] == 2
 
 
 @pytest.mark.slow

@@ -86,7 +86,7 @@ def add_limb_arguments(parser: argparse.ArgumentParser) -> None:
         "from l_shoulder,r_shoulder,l_hip,r_hip, or none (default l_shoulder,r_shoulder: the arms)",
     )  # fmt: skip
     parser.add_argument("--limb-every", type=int, default=None, metavar="N",
-                        help="search the limbs on every N-th frame (default 1: every frame)")  # fmt: skip
+                        help="search the limbs on every N-th frame (default 2)")  # fmt: skip
 
 
 def limb_settings(args: argparse.Namespace) -> dict:

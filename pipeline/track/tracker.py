@@ -57,9 +57,11 @@ search failure, not a likelihood one: on walk_A the tracker lost the right arm o
 (50-57 mm MPJPE) while the tracked pose with the true arm's DOFs scores lower on every one of those
 frames (0.53-0.61 against 0.59-0.71), and the random walk's step (0.05-0.1 rad a frame) does not
 jump back. On those frames the grid puts the arm back (54-56 -> 19-24 mm); the grid over all four DOFs
-(255 starts an arm) does the same, at twice the cost. The cost is 130 evaluations a frame (the two
-grids, 6 % of 2000) plus 160 per arm whose gate opens; ``limb_every`` spreads it over frames
-(benchmarks/track/README.md, "Session 9").
+(255 starts an arm) does the same, at twice the cost. The cost is 130 evaluations a frame searched (the
+two grids, 6 % of 2000) plus 160 per arm whose gate opens; by default every second frame is searched
+(``limb_every = 2``): a lost arm stays lost for many frames, and on the four sessions and the widened
+set every second frame did as well as every frame (20.6 against 21.3 mm and 27.0 against 27.5 mm;
+22.4 and 30.4 without the search) at half the cost (benchmarks/track/README.md, "Session 9").
 
 Every frame is followed by a checkpoint (``OUT/checkpoint.npz``, written atomically, results only:
 the same bytes whenever the results are the same; its wall-clock seconds go to ``OUT/timings.json``);
@@ -191,7 +193,8 @@ class TrackConfig:
     recover_headings : radians; the turns about the vertical the frame is searched again from.
     limb_search : limbs (keys of :data:`pipeline.track.limb_search.LIMBS`) searched again on every
         frame from a grid over their joint limits (module docstring); ``()``: none, the thesis' tracker.
-    limb_every : the limb search runs on every ``limb_every``-th frame of a pass (the anchor's first).
+    limb_every : the limb search runs on every ``limb_every``-th frame of a pass (the anchor's first);
+        2, the default, tracked as well as 1 on the four sessions and the widened set at half the cost.
     limb_cells : grid cells per DOF of a limb (``(cells + 1) ** 3`` starts over the ball joint's
         bend and the hinge, the twist held where the frame left it; one evaluation each).
     limb_evals : evaluations of a limb's fit from its best start (CMA-ES over the limb's four DOFs).
@@ -217,7 +220,7 @@ class TrackConfig:
     recover_energy: float = 1.3
     recover_headings: tuple[float, ...] = (-np.pi / 4, -np.pi / 8, np.pi / 8, np.pi / 4)
     limb_search: tuple[str, ...] = ("l_shoulder", "r_shoulder")
-    limb_every: int = 1
+    limb_every: int = 2
     limb_cells: int = 3
     limb_evals: int = 160
 
