@@ -4,7 +4,10 @@ session's true subject: one warm-up frame (compilation, first-frame set-up), the
 per checkout (PYTHONPATH) on the same machine back to back and compare the ratios. Besides the wall
 clock it records the process CPU time per frame (all threads), which a loaded machine disturbs less.
 
-Usage: speed_bench.py SESSION OUT.json [--no-recover] [--no-limbs] LIKELIHOOD [LIKELIHOOD ...]
+Usage: speed_bench.py SESSION OUT.json [--no-recover] [--no-limbs] [--frames N] LIKELIHOOD [LIKELIHOOD ...]
+
+``--frames N``: time frames 1..N (default 3); the limb search runs on every second frame, so an even
+N weighs it as a long run does.
 
 ``--no-recover``: no drift search (``TrackConfig.recover``), so that every frame costs its 2000
 evaluations and the seconds compare the likelihoods alone (a tree whose drift test fires on every
@@ -25,7 +28,13 @@ from pipeline.track.run import track_session
 from pipeline.track.tracker import TrackConfig
 
 session, out = sys.argv[1], sys.argv[2]
-names = [a for a in sys.argv[3:] if a not in ("--no-recover", "--no-limbs")]
+args = sys.argv[3:]
+n_frames = 3
+if "--frames" in args:
+    k = args.index("--frames")
+    n_frames = int(args[k + 1])
+    del args[k : k + 2]
+names = [a for a in args if a not in ("--no-recover", "--no-limbs")]
 recover = "--no-recover" not in sys.argv[3:]
 limbs = {"limb_search": ()} if "--no-limbs" in sys.argv[3:] else {}
 subject = str(Path(session) / "gt" / "subject")
@@ -39,9 +48,9 @@ with tempfile.TemporaryDirectory() as tmp:
             shutil.rmtree(folder, ignore_errors=True)
         track_session(session, subject, warm, cfg, frames="0:1")
         cpu = time.process_time()
-        rep = track_session(session, subject, run, cfg, frames="1:4")
+        rep = track_session(session, subject, run, cfg, frames=f"1:{1 + n_frames}")
         results[lik] = {"s_per_frame": rep["totals"]["seconds_per_frame"],
-                        "cpu_s_per_frame": (time.process_time() - cpu) / 3,
+                        "cpu_s_per_frame": (time.process_time() - cpu) / n_frames,
                         "mpjpe_mm": rep["evaluation"]["mpjpe_mean_mm"]}  # fmt: skip
         print(lik, results[lik], flush=True)
 Path(out).write_text(json.dumps(results, indent=1), encoding="utf-8")
