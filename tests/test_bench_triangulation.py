@@ -266,5 +266,8 @@ def test_bench_track_gives_each_config_its_evidence(walk, tmp_path):
     kp, thesis = recs["cmaes_silhouette_keypoints"], recs["cmaes_silhouette"]
     assert (kp["silhouettes"], kp["landmarks"]) == ("masks", True)
     assert (thesis["silhouettes"], thesis["landmarks"]) == ("plate", False)
+    # the per-frame series is read back from joints.csv (%.6f m: positions to 0.5 um), the mean from
+    # the poses in memory: they agree to the file's precision, about 1e-3 mm (not to 1e-6 relative)
     for r in (kp, thesis):
-        assert len(r["per_frame_mm"]) == 3 and np.mean(r["per_frame_mm"]) == pytest.approx(r["mpjpe_mean_mm"])
+        assert len(r["per_frame_mm"]) == 3
+        assert np.mean(r["per_frame_mm"]) == pytest.approx(r["mpjpe_mean_mm"], rel=0, abs=1e-3)
