@@ -135,8 +135,8 @@ def test_a_lost_arm_is_found_again_from_the_grid(setup):
     lik = tracker.likelihood(1)
     lik.set_layer(SMALL.layers - 1)
     wrong = truth[1].copy()
-    wrong[arm] = tracker.bounds.apply(np.where(np.arange(len(names)) == arm[1], 1.4, 0.0)[None])[0][arm]
-    wrong[arm[3]] = tracker.bounds.upper[arm[3]] * 0.8
+    wrong[arm] = [0.0, 1.4, 0.0, 0.8 * tracker.bounds.upper[arm[3]]]  # swung forward, strongly bent
+    wrong = tracker.bounds.apply(wrong[None])[0]
     e_wrong = float(lik(wrong[None])[0])
     seq.state = None
     seq.step(lambda x: lik(x), rng=0)  # a carried state to move
