@@ -134,6 +134,25 @@ def test_a_second_run_into_a_locked_out_is_refused(session, tmp_path, capsys):
     assert sorted(p.name for p in out.iterdir()) == [".lock"]
 
 
+def test_a_killed_writers_temporary_files_go_when_the_folder_is_taken_again(tmp_path):
+    # kill -9 inside atomic_write leaves ".NAME.XXXXXXXX.tmp" (no except clause runs); the next run
+    # that holds the folder removes those, and nothing else
+    import tempfile
+
+    from pipeline.core.atomic import locked_folder
+
+    out = tmp_path / "OUT"
+    (out / "overlay").mkdir(parents=True)
+    stale = [Path(tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=out / sub)[1])
+             for name, sub in (("timings.json", "."), ("000003.png", "overlay"))]  # fmt: skip
+    keep = [out / "notes.tmp", out / ".hidden.tmp", out / "motion.bvh"]
+    for path in keep:
+        path.write_text("the user's")
+    with locked_folder(out):
+        assert not any(path.exists() for path in stale)
+        assert all(path.read_text() == "the user's" for path in keep)
+
+
 def _launch(session: Path, out: Path, *extra: str) -> subprocess.Popen:
     cmd = [sys.executable, "-m", "pipeline", "-q", "track", str(session), "--subject",
            str(session / "gt" / "subject"), "--out", str(out), *TRACK, *extra]  # fmt: skip

@@ -9,6 +9,7 @@ from __future__ import annotations
 import contextlib
 import fcntl
 import os
+import re
 import tempfile
 import zipfile
 from collections.abc import Iterator, Mapping
@@ -91,6 +92,8 @@ def save_npz(path: str | os.PathLike, arrays: Mapping[str, Any], *, compress: bo
 
 
 LOCK_NAME = ".lock"
+# atomic_write's temporary name: "." + the target's name + "." + mkstemp's 8 random characters + ".tmp"
+_TEMP_NAME = re.compile(r"\..+\.[a-z0-9_]{8}\.tmp")
 
 
 @contextlib.contextmanager
@@ -99,6 +102,9 @@ def locked_folder(path: str | os.PathLike) -> Iterator[Path]:
 
     A second process asking for the same folder is refused at once (InputError naming the folder),
     so two runs never write one output set. The lock goes with the process, however it ends.
+    Once held, the temporary files that :func:`atomic_write` leaves when a run is killed mid-write
+    (``kill -9``: no ``except`` runs) are removed from the folder and its subfolders: no writer of
+    ours can be using them, and a resumed run's outputs are then the uninterrupted run's set.
     """
     folder = Path(path)
     folder.mkdir(parents=True, exist_ok=True)
@@ -109,6 +115,10 @@ def locked_folder(path: str | os.PathLike) -> Iterator[Path]:
             raise InputError(
                 "another run is writing into this folder; wait for it or choose another --out", path=folder
             ) from None
+        for stale in folder.rglob(".*.tmp"):
+            if _TEMP_NAME.fullmatch(stale.name) and stale.is_file():
+                with contextlib.suppress(FileNotFoundError):
+                    stale.unlink()
         try:
             yield folder
         finally:
