@@ -419,9 +419,10 @@ class CompressiveLikelihood(_Synthesising):
         d_obs = cs.difference_image(obs.lab, obs.background_lab, channel)  # (Vw, H, W)
         cs.difference_image(obs.lab[:1], obs.background_lab[:1], channel)  # validates the channel
         self._w_obs = cs.haar_coefficients(d_obs)  # (Vw, Nc)
-        ch = {"L": 0}.get(channel)
-        self._bg_channel = (None if ch is None else
-                            np.ascontiguousarray(obs.background_lab[..., ch], dtype=np.float32))
+        # Lab's L: the difference image needs only that channel rendered (else full colour renders)
+        self._ch = {"L": 0}.get(channel)
+        self._bg_channel = (None if self._ch is None else
+                            np.ascontiguousarray(obs.background_lab[..., self._ch], dtype=np.float32))
         self.n_coeffs = int(self._w_obs.shape[-1])
         self.set_layer(0)
 
@@ -442,7 +443,7 @@ class CompressiveLikelihood(_Synthesising):
 
     def energy_from_screen(self, screen: np.ndarray) -> np.ndarray:
         n, vw = screen.shape[:2]
-        ch = {"L": 0}.get(self.channel)
+        ch = self._ch
         fused = isinstance(self.phi, cs.SparseSignMeasurement)
         out = np.empty((n, vw))
         # bounded memory: the unfused paths hold (chunk, Vw, Hp Wp) coefficient vectors, the fused
